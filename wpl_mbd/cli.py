@@ -1,0 +1,96 @@
+"""The ``wpl-mbd`` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import WplError
+from .learning import METHOD_NAMES
+
+
+def _scenario(args):
+    from .config.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if getattr(args, "iterations", None):
+        scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(
+            update={"iterations": args.iterations})})
+    return scenario
+
+
+def _report(metrics: dict, out: Path) -> int:
+    failed = {m: v["error"] for m, v in metrics.items() if v.get("error")}
+    for name, m in metrics.items():
+        rows = m["iterations"]
+        last = rows[-1] if rows else None
+        tail = (f"last iteration {last['iteration']}: eps = {last['force_function']:.3f} N, max F = "
+                f"{last['max_force_N']:.3f} N, mean path error = {last['mean_path_error_m']:.4f} m") if last else "no iteration"
+        print(f"{name:9s} converged at iteration {m['iterations_to_converge']} ({m['convergence_criterion']}); {tail}")
+    print(f"results written to {out}")
+    for name, err in failed.items():
+        print(f"error: method {name} stopped early: {err}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    scenario = _scenario(args)
+    out = Path(args.out or f"results/{scenario.scenario.name}")
+    metrics, _ = reproduce(scenario, out, progress=not args.no_progress)
+    return _report(metrics, out)
+
+
+def cmd_simulate(args) -> int:
+    from .reproduce import reproduce
+
+    scenario = _scenario(args)
+    out = Path(args.out or f"results/{scenario.scenario.name}-{args.method}")
+    metrics, _ = reproduce(scenario, out, methods=(args.method,), progress=not args.no_progress)
+    return _report(metrics, out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wpl-mbd",
+        description="Waypoint path learning (Adam + ILC) for physical human-robot interaction: "
+                    "reproduce the paper, simulate scenarios.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("reproduce", help="run all four methods on a scenario and compare with the paper",
+                       description="Run proposed, adam, ilc and none on SCENARIO and write metrics.json, "
+                                   "time series (CSV), Fig. 4/5a/5b (PNG) and comparison.md into --out.")
+    p.add_argument("scenario", help="scenario name in models/ (e.g. paper-sim) or a path to a .toml file")
+    p.add_argument("--out", help="output folder (default results/<scenario>/)")
+    p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
+    p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("simulate", help="run one method on a scenario file",
+                       description="Run one METHOD on a scenario file and write metrics.json, the time series "
+                                   "and Fig. 4 into --out.")
+    p.add_argument("scenario", help="scenario file, e.g. models/paper-sim.toml")
+    p.add_argument("--method", required=True, choices=METHOD_NAMES, help="learning method")
+    p.add_argument("--out", help="output folder (default results/<scenario>-<method>/)")
+    p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
+    p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "iterations", None) is not None and args.iterations < 1:
+        parser.error(f"--iterations = {args.iterations}: must be >= 1")
+    try:
+        return args.func(args)
+    except WplError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Components: everything that fills a slot of the co-simulation, behind one protocol."""

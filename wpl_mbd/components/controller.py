@@ -1,0 +1,147 @@
+"""The controller block: a constant-speed path planner driven by a waypoint learner.
+
+It owns the iteration boundary (docs/paper-notes.md, "What resets between iterations"): an
+iteration runs from P_0 to P_N; then the method computes W_{t+1} and the reference returns to
+the new P_0 at the return speed (recorded with ``learning = 0``, not counted in metrics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from ..errors import ComponentError
+from ..learning.methods import IterationSummary, WaypointMethod
+from ..learning.replanning import DecisionKind
+from .planner import ConstantSpeedPlanner
+from .protocol import Component, ComponentDescription, Port
+
+AXES = ("x", "y", "z")
+REPLAN_FROM = ("reference", "measured")
+
+
+def _description(replan_from: str) -> ComponentDescription:
+    pos_start = None if replan_from == "measured" else 0.0
+    return ComponentDescription(
+        kind="controller",
+        inputs=tuple(Port(f"force_{a}_N", "N", f"measured interaction force {a}") for a in AXES)
+        + tuple(Port(f"pos_{a}_m", "m", f"measured hand position {a}", start=pos_start) for a in AXES),
+        outputs=tuple(Port(f"ref_pos_{a}_m", "m", f"reference position {a}") for a in AXES)
+        + tuple(Port(f"ref_vel_{a}_m_per_s", "m/s", f"reference velocity {a}") for a in AXES)
+        + (
+            Port("iteration", "1", "iteration index t (1-based)"),
+            Port("learning", "1", "1 while traversing P_0..P_N, 0 while returning"),
+            Port("force_function_N", "N", "eps_t so far in this iteration (Eq. 6)"),
+        ),
+        feedthrough=frozenset(),
+        description="constant-speed planner + waypoint learner (Algorithm 1 and baselines)",
+    )
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """One finished iteration: the learner's summary and its time span."""
+
+    summary: IterationSummary
+    t_start_s: float
+    t_end_s: float
+
+    @property
+    def period_s(self) -> float:
+        return self.t_end_s - self.t_start_s
+
+
+class ControllerBlock(Component):
+    """Adam+ILC controller block (or a baseline): outputs the reference, reads the force."""
+
+    def __init__(self, method: WaypointMethod, iterations: int, speed_m_per_s: float,
+                 path_point_spacing_m: float, return_speed_m_per_s: float,
+                 iteration_timeout_s: float = 3600.0, replan_from: str = "reference",
+                 name: str = "controller") -> None:
+        super().__init__(name)
+        if replan_from not in REPLAN_FROM:
+            raise ComponentError(name, None, f"replan_from = {replan_from!r}: must be one of {REPLAN_FROM}")
+        self.description = _description(replan_from)
+        self.method, self.iterations = method, int(iterations)
+        self.speed, self.spacing, self.return_speed = speed_m_per_s, path_point_spacing_m, return_speed_m_per_s
+        self.timeout_s, self.replan_from = iteration_timeout_s, replan_from
+        self.records: list[IterationRecord] = []
+        self._force = np.zeros(3)
+        self._measured = np.zeros(3)
+        self._phase = "idle"
+
+    # -- protocol -------------------------------------------------------------------------
+    def initialize(self, t0: float) -> None:
+        waypoints = self.method.begin_iteration()
+        self.planner = ConstantSpeedPlanner(self.speed, self.spacing, waypoints[0])
+        self._phase, self._pending_start, self._at_point = "learning", True, False
+        self._t_start = t0
+
+    def set_inputs(self, values: Mapping[str, float]) -> None:
+        for i, a in enumerate(AXES):
+            if f"force_{a}_N" in values:
+                self._force[i] = values[f"force_{a}_N"]
+            if f"pos_{a}_m" in values:
+                self._measured[i] = values[f"pos_{a}_m"]
+
+    def get_outputs(self) -> dict[str, float]:
+        p, v = self.planner.position, self.planner.velocity
+        eps = self.method.walker.force_function_N if self.method.walker is not None else 0.0
+        return {
+            "ref_pos_x_m": p[0], "ref_pos_y_m": p[1], "ref_pos_z_m": p[2],
+            "ref_vel_x_m_per_s": v[0], "ref_vel_y_m_per_s": v[1], "ref_vel_z_m_per_s": v[2],
+            "iteration": float(self.method.iteration),
+            "learning": 1.0 if self._phase == "learning" else 0.0,
+            "force_function_N": eps,
+        }
+
+    def do_step(self, t: float, h: float) -> None:
+        if self._phase == "learning":
+            self._learn(t)
+        if self._phase == "learning":
+            if t - self._t_start > self.timeout_s:
+                raise ComponentError(self.name, t, f"iteration {self.method.iteration} did not reach P_N "
+                                     f"within iteration_timeout_s = {self.timeout_s} s")
+            self._at_point = self.planner.advance(h)
+        elif self._phase == "returning":
+            self.planner.advance(h)
+            if self.planner.segment_done:
+                self._begin_iteration(t + h)
+
+    def terminate_requested(self) -> bool:
+        return self._phase == "finished"
+
+    # -- iteration logic ------------------------------------------------------------------
+    def _point(self) -> np.ndarray:
+        return self._measured.copy() if self.replan_from == "measured" else self.planner.position.copy()
+
+    def _learn(self, t: float) -> None:
+        if self._pending_start:
+            self._pending_start = False
+            decision = self.method.start(self._force.copy())
+        elif self._at_point:
+            self._at_point = False
+            decision = self.method.observe(self._point(), self._force.copy(), self.planner.segment_done)
+        else:
+            return
+        if decision.kind in (DecisionKind.RETARGET, DecisionKind.NEXT):
+            self.planner.plan(decision.target, start=self._point())
+        elif decision.kind is DecisionKind.DONE:
+            self._end_iteration(t)
+
+    def _end_iteration(self, t: float) -> None:
+        summary = self.method.end_iteration()
+        self.records.append(IterationRecord(summary, self._t_start, t))
+        if len(self.records) >= self.iterations:
+            self._phase = "finished"
+            return
+        self._phase = "returning"
+        self.planner.plan(summary.next_waypoints[0], speed_m_per_s=self.return_speed)
+
+    def _begin_iteration(self, t: float) -> None:
+        self.method.begin_iteration()
+        self.planner.speed = self.speed
+        self._phase, self._pending_start, self._at_point = "learning", True, False
+        self._t_start = t

@@ -1,0 +1,167 @@
+"""Scenario files (``models/<name>.toml``): the path, waypoints, planner and learner parameters.
+
+Every parameter is explicit in the file; validation names the file, key, value and range.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from ..errors import ConfigError
+from ..geometry import SinusoidPath
+from ..learning import AdamParams, LearningParams
+from .loading import Strict, read_toml, validate
+
+Vec3 = tuple[float, float, float]
+
+
+class ScenarioMeta(Strict):
+    name: str = Field(min_length=1)
+    description: str
+    iterations: int = Field(ge=1, le=1000)
+    seed: int = Field(ge=0)
+
+
+class PathCfg(Strict):
+    """The human's desired path: y_d = offset + amplitude sin(omega x + phase), x in [x_start, x_end]."""
+
+    kind: Literal["sinusoid"]
+    amplitude_m: float
+    omega_rad_per_m: float = Field(gt=0)
+    phase_rad: float
+    offset_m: float
+    x_start_m: float
+    x_end_m: float
+    plane_z_m: float
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.x_end_m > self.x_start_m:
+            raise ValueError(f"x_end_m = {self.x_end_m} must be greater than x_start_m = {self.x_start_m}")
+        return self
+
+    def geometry(self) -> SinusoidPath:
+        return SinusoidPath(self.amplitude_m, self.omega_rad_per_m, self.phase_rad, self.offset_m,
+                            self.x_start_m, self.x_end_m, self.plane_z_m)
+
+
+class WaypointsCfg(Strict):
+    count: int = Field(ge=2, le=100000)
+    initial: Literal["straight"]
+    start_m: Vec3
+    end_m: Vec3
+
+
+class PlannerCfg(Strict):
+    speed_m_per_s: float = Field(gt=0)
+    path_point_spacing_m: float = Field(gt=0)
+    return_speed_m_per_s: float = Field(gt=0)
+    replan_from: Literal["reference", "measured"]
+
+
+class SimulationCfg(Strict):
+    step_s: float = Field(gt=0)
+    iteration_timeout_s: float = Field(gt=0)
+
+
+class LearningCfg(Strict):
+    threshold_N: float = Field(ge=0)  # f_tau
+    replan_radius_m: float = Field(gt=0)  # R
+    max_replans_per_segment: int = Field(ge=1)
+
+
+class AdamCfg(Strict):
+    alpha_m: float = Field(gt=0)
+    beta1: float = Field(ge=0, lt=1)
+    beta2: float = Field(ge=0, lt=1)
+    epsilon: float = Field(gt=0)
+    epsilon_placement: Literal["outside", "inside"]
+    moments: Literal["per_iteration", "per_update"]
+    carry: Literal["mean", "last"]
+    reset_each_iteration: bool
+
+
+class IlcCfg(Strict):
+    learning_rate_m_per_N: float = Field(gt=0)  # lambda
+    force_sample: Literal["arrival", "trigger"]
+
+
+class SpatialIlcCfg(Strict):
+    learning_rate_m_per_N: float = Field(gt=0)
+    spacing_m: float = Field(gt=0)
+
+
+class HumanCfg(Strict):
+    model: Literal["spring"]
+    stiffness_N_per_m: float = Field(gt=0)  # K_h
+    target: Literal["same_x", "nearest"]
+
+
+class RobotCfg(Strict):
+    model: Literal["ideal"]
+
+
+class ConvergenceCfg(Strict):
+    criterion: Literal["force_function_zero", "mean_path_error"]
+    path_error_tolerance_m: float = Field(gt=0)
+
+
+class Scenario(Strict):
+    scenario: ScenarioMeta
+    path: PathCfg
+    waypoints: WaypointsCfg
+    planner: PlannerCfg
+    simulation: SimulationCfg
+    learning: LearningCfg
+    adam: AdamCfg
+    ilc: IlcCfg
+    spatial_ilc: SpatialIlcCfg
+    human: HumanCfg
+    robot: RobotCfg
+    convergence: ConvergenceCfg
+
+    def learning_params(self) -> LearningParams:
+        a = self.adam
+        return LearningParams(
+            threshold_N=self.learning.threshold_N,
+            replan_radius_m=self.learning.replan_radius_m,
+            max_replans_per_segment=self.learning.max_replans_per_segment,
+            adam=AdamParams(a.alpha_m, a.beta1, a.beta2, a.epsilon, a.epsilon_placement, a.moments, a.carry,
+                            a.reset_each_iteration),
+            ilc_learning_rate_m_per_N=self.ilc.learning_rate_m_per_N,
+            ilc_force_sample=self.ilc.force_sample,
+            spatial_ilc_learning_rate_m_per_N=self.spatial_ilc.learning_rate_m_per_N,
+            spatial_ilc_spacing_m=self.spatial_ilc.spacing_m,
+        )
+
+    def initial_waypoints(self):
+        import numpy as np
+
+        w = self.waypoints
+        k = np.linspace(0.0, 1.0, w.count)[:, None]
+        return np.asarray(w.start_m) + k * (np.asarray(w.end_m) - np.asarray(w.start_m))
+
+
+def models_dir() -> Path:
+    """The project's ``models/`` folder."""
+    return Path(__file__).resolve().parents[2] / "models"
+
+
+def resolve_scenario(name_or_path: str | Path) -> Path:
+    """A path as given, or ``models/<name>.toml`` for a bare scenario name."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists() or len(p.parts) > 1:
+        return p
+    return models_dir() / f"{p.name}.toml"
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario file; raises ConfigError before any work starts."""
+    path = resolve_scenario(name_or_path)
+    if not path.is_file():
+        known = sorted(f.stem for f in models_dir().glob("*.toml")) if models_dir().is_dir() else []
+        raise ConfigError(str(path), "<file>", str(name_or_path), f"no such scenario file; scenarios in models/: {known}")
+    return validate(Scenario, read_toml(path), str(path))

@@ -1,0 +1,7 @@
+"""Co-simulation: systems of components, connection checks, ordering, the master, the recorder."""
+
+from .master import Master
+from .recorder import Recorder
+from .system import Connection, System
+
+__all__ = ["Connection", "Master", "Recorder", "System"]

@@ -1,0 +1,104 @@
+"""Fixed-step co-simulation master (Gauss-Seidel at each communication point).
+
+Each step at time t: in the system's validated order, set each component's inputs whose sources
+are already known at t (delayed connections: the values of t - h) and read its outputs; then set
+the remaining inputs (from components later in the order, which the validated order guarantees
+do not feed through); record; then ``do_step(t, h)`` on every component. Steps are callable one by one
+(``initialize``, ``step``, ``terminate``), with ``run`` on top.
+"""
+
+from __future__ import annotations
+
+from ..errors import ComponentError, WplError
+from .recorder import Recorder
+from .system import Connection, System
+
+
+class Master:
+    def __init__(self, system: System, step_s: float) -> None:
+        if not step_s > 0:
+            raise WplError(f"communication step = {step_s!r} s: must be > 0")
+        self.system, self.h = system, float(step_s)
+        self.components = [system.components[n] for n in system.order]
+        # per component: inputs set before its outputs are read (sources earlier in the order, or
+        # delayed) and inputs set after every output is known (sources later: no feedthrough there)
+        position = {c.name: i for i, c in enumerate(self.components)}
+        self._early, self._late = [], []
+        for i, comp in enumerate(self.components):
+            early, late = [], []
+            for conn in system.connections:
+                dc, dp = Connection.split(conn.dst)
+                if dc != comp.name:
+                    continue
+                sc, _ = Connection.split(conn.src)
+                if conn.delayed or position[sc] < i:
+                    early.append((dp, conn.src, conn.delayed))
+                else:
+                    late.append((dp, conn.src))
+            self._early.append(early)
+            self._late.append(late)
+        self.keys = [f"{c.name}.{p.name}" for c in self.components for p in c.description.outputs]
+        self.recorder = Recorder(self.keys)
+        self.values: dict[str, float] = {}
+        self.t0 = self.t = 0.0
+        self.steps = 0
+
+    def initialize(self, t0: float = 0.0) -> None:
+        self.t0 = self.t = float(t0)
+        self.steps = 0
+        for comp in self.components:
+            self._call(comp, "initialize", t0)
+        self.values = {}
+        for comp in self.components:  # initial outputs, for delayed connections at the first step
+            for port in comp.description.outputs:
+                self.values[f"{comp.name}.{port.name}"] = 0.0
+
+    def _call(self, comp, method: str, *args):
+        try:
+            return getattr(comp, method)(*args)
+        except WplError:
+            raise
+        except Exception as exc:  # a component's own failure, named with where and when
+            raise ComponentError(comp.name, self.t, f"{method} failed: {type(exc).__name__}: {exc}") from exc
+
+    def step(self) -> bool:
+        """One communication step; False once a component asks to stop (nothing is stepped then)."""
+        previous = self.values
+        current: dict[str, float] = {}
+        comp = None
+        try:
+            for comp, early in zip(self.components, self._early):
+                if early:
+                    comp.set_inputs({port: (previous if delayed else current)[src] for port, src, delayed in early})
+                name = comp.name
+                for key, value in comp.get_outputs().items():
+                    current[f"{name}.{key}"] = value
+            for comp, late in zip(self.components, self._late):
+                if late:
+                    comp.set_inputs({port: current[src] for port, src in late})
+            self.values = current
+            self.recorder.append([self.t, *(current[k] for k in self.keys)])
+            if any(c.terminate_requested() for c in self.components):
+                return False
+            for comp in self.components:
+                comp.do_step(self.t, self.h)
+        except WplError:
+            raise
+        except Exception as exc:  # a component's own failure, named with where and when
+            raise ComponentError(comp.name, self.t, f"{type(exc).__name__}: {exc}") from exc
+        self.steps += 1
+        self.t = self.t0 + self.steps * self.h
+        return True
+
+    def run(self, max_steps: int, progress=None) -> int:
+        """Step until a component asks to stop or ``max_steps``; returns the steps taken."""
+        for _ in range(max_steps):
+            if not self.step():
+                break
+            if progress is not None:
+                progress(self)
+        return self.steps
+
+    def terminate(self) -> None:
+        for comp in self.components:
+            self._call(comp, "terminate")

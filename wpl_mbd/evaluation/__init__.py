@@ -1,0 +1,1 @@
+"""Metrics of recorded runs: per-iteration figures and the convergence criterion."""

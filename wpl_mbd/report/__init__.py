@@ -1,0 +1,1 @@
+"""Edges: files, figures and tables of runs. No physics or learning here."""

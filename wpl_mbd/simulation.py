@@ -1,0 +1,78 @@
+"""Build the plain-Python system of a scenario for one method and run it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .components.controller import ControllerBlock, IterationRecord
+from .components.ideal_robot import IdealRobot
+from .components.spring_human import SpringHuman
+from .config.scenario import Scenario
+from .cosim import Connection, Master, System
+from .cosim.recorder import Recorder
+from .learning import make_method
+
+AXES = ("x", "y", "z")
+
+
+def build_system(scenario: Scenario, method_name: str) -> tuple[System, ControllerBlock]:
+    """Controller block + ideal robot + spring human (Eq. 3 with e = 0, Eq. 4)."""
+    method = make_method(method_name, scenario.initial_waypoints(), scenario.learning_params())
+    p = scenario.planner
+    controller = ControllerBlock(method, scenario.scenario.iterations, p.speed_m_per_s, p.path_point_spacing_m,
+                                 p.return_speed_m_per_s, scenario.simulation.iteration_timeout_s, p.replan_from)
+    robot = IdealRobot("robot")
+    human = SpringHuman(scenario.path.geometry(), scenario.human.stiffness_N_per_m, scenario.human.target, "human")
+    conns = [Connection(f"controller.ref_pos_{a}_m", f"robot.ref_pos_{a}_m") for a in AXES]
+    conns += [Connection(f"controller.ref_vel_{a}_m_per_s", f"robot.ref_vel_{a}_m_per_s") for a in AXES]
+    conns += [Connection(f"robot.pos_{a}_m", f"human.pos_{a}_m") for a in AXES]
+    conns += [Connection(f"human.force_{a}_N", f"controller.force_{a}_N") for a in AXES]
+    conns += [Connection(f"robot.pos_{a}_m", f"controller.pos_{a}_m") for a in AXES]
+    return System([controller, robot, human], conns), controller
+
+
+@dataclass
+class MethodRun:
+    """What one method's run produced; kept even when the run failed half-way."""
+
+    method: str
+    recorder: Recorder
+    records: list[IterationRecord]
+    steps: int
+    error: str | None = None
+    force_columns: tuple[str, ...] = ()  # recorded signals feeding the controller's force inputs
+    position_columns: tuple[str, ...] = ("robot.pos_x_m", "robot.pos_y_m", "robot.pos_z_m")
+
+
+def sources_of(system: System, inputs: list[str]) -> tuple[str, ...]:
+    """The output feeding each of ``inputs`` ("component.port")."""
+    feeds = {c.dst: c.src for c in system.connections}
+    return tuple(feeds[i] for i in inputs)
+
+
+def max_steps(scenario: Scenario) -> int:
+    """An upper bound on the steps of a run (iteration timeout plus the return, per iteration)."""
+    sim = scenario.simulation
+    per_iter = sim.iteration_timeout_s / sim.step_s + 10 * (1 + 1 / (scenario.planner.return_speed_m_per_s * sim.step_s))
+    return int(math.ceil(scenario.scenario.iterations * per_iter)) + 10
+
+
+def run_method(scenario: Scenario, method_name: str, progress=None) -> MethodRun:
+    """Run ``method_name`` on ``scenario``; errors are caught and kept with what was recorded.
+
+    ``progress(n)`` is called after every step with the number of finished iterations.
+    """
+    system, controller = build_system(scenario, method_name)
+    tick = (lambda master: progress(len(controller.records))) if progress else None
+    master = Master(system, scenario.simulation.step_s)
+    master.initialize(0.0)
+    error = None
+    try:
+        master.run(max_steps(scenario), progress=tick)
+    except Exception as exc:  # keep the partial record; the caller reports the error
+        error = f"{type(exc).__name__}: {exc}"
+    finally:
+        master.terminate()
+    forces = sources_of(system, [f"controller.force_{a}_N" for a in AXES])
+    return MethodRun(method_name, master.recorder, controller.records, master.steps, error, forces)
