@@ -68,7 +68,8 @@ def fig5b_force_iteration3(runs: dict, out: Path, methods=("adam", "ilc", "propo
             ax.plot(pos[:, 0], np.linalg.norm(force, axis=1), label=TITLES[name])
     ax.set_xlabel("x (m)")
     ax.set_ylabel(f"|F_h| in iteration {iteration} (N)")
-    ax.legend()
+    if ax.get_lines():
+        ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
