@@ -20,6 +20,7 @@ from .protocol import Component, ComponentDescription, Port
 
 AXES = ("x", "y", "z")
 REPLAN_FROM = ("reference", "measured")
+_INPUT_KEYS = tuple((f"force_{a}_N", f"pos_{a}_m") for a in AXES)
 
 
 def _description(replan_from: str) -> ComponentDescription:
@@ -80,14 +81,14 @@ class ControllerBlock(Component):
         self._t_start = t0
 
     def set_inputs(self, values: Mapping[str, float]) -> None:
-        for i, a in enumerate(AXES):
-            if f"force_{a}_N" in values:
-                self._force[i] = values[f"force_{a}_N"]
-            if f"pos_{a}_m" in values:
-                self._measured[i] = values[f"pos_{a}_m"]
+        for i, (fk, pk) in enumerate(_INPUT_KEYS):
+            if fk in values:
+                self._force[i] = values[fk]
+            if pk in values:
+                self._measured[i] = values[pk]
 
     def get_outputs(self) -> dict[str, float]:
-        p, v = self.planner.position, self.planner.velocity
+        p, v = self.planner.position.tolist(), self.planner.velocity.tolist()
         eps = self.method.walker.force_function_N if self.method.walker is not None else 0.0
         return {
             "ref_pos_x_m": p[0], "ref_pos_y_m": p[1], "ref_pos_z_m": p[2],

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -43,7 +45,7 @@ class ConstantSpeedPlanner:
             return False
         target = self._points[self._next]
         delta = target - self.position
-        dist, budget = float(np.linalg.norm(delta)), self.speed * h
+        dist, budget = math.sqrt(float(delta @ delta)), self.speed * h
         if dist <= budget * (1.0 + 1e-9):  # rounding: a path point exactly one step away is reached
             self.velocity = delta / h
             self.position = target.copy()

@@ -30,16 +30,17 @@ class Master:
                 dc, dp = Connection.split(conn.dst)
                 if dc != comp.name:
                     continue
-                sc, _ = Connection.split(conn.src)
+                sc, sp = Connection.split(conn.src)
                 if conn.delayed or position[sc] < i:
-                    early.append((dp, conn.src, conn.delayed))
+                    early.append((dp, sc, sp, conn.delayed))
                 else:
-                    late.append((dp, conn.src))
+                    late.append((dp, sc, sp))
             self._early.append(early)
             self._late.append(late)
-        self.keys = [f"{c.name}.{p.name}" for c in self.components for p in c.description.outputs]
+        self._ports = [(c.name, p.name) for c in self.components for p in c.description.outputs]
+        self.keys = [f"{c}.{p}" for c, p in self._ports]
         self.recorder = Recorder(self.keys)
-        self.values: dict[str, float] = {}
+        self.values: dict[str, dict[str, float]] = {}  # component -> its outputs at the last point
         self.t0 = self.t = 0.0
         self.steps = 0
 
@@ -48,10 +49,8 @@ class Master:
         self.steps = 0
         for comp in self.components:
             self._call(comp, "initialize", t0)
-        self.values = {}
-        for comp in self.components:  # initial outputs, for delayed connections at the first step
-            for port in comp.description.outputs:
-                self.values[f"{comp.name}.{port.name}"] = 0.0
+        # before the first step, delayed connections carry zeros
+        self.values = {c.name: {p.name: 0.0 for p in c.description.outputs} for c in self.components}
 
     def _call(self, comp, method: str, *args):
         try:
@@ -64,20 +63,19 @@ class Master:
     def step(self) -> bool:
         """One communication step; False once a component asks to stop (nothing is stepped then)."""
         previous = self.values
-        current: dict[str, float] = {}
+        current: dict[str, dict[str, float]] = {}
         comp = None
         try:
             for comp, early in zip(self.components, self._early):
                 if early:
-                    comp.set_inputs({port: (previous if delayed else current)[src] for port, src, delayed in early})
-                name = comp.name
-                for key, value in comp.get_outputs().items():
-                    current[f"{name}.{key}"] = value
+                    comp.set_inputs({port: (previous if delayed else current)[sc][sp]
+                                     for port, sc, sp, delayed in early})
+                current[comp.name] = comp.get_outputs()
             for comp, late in zip(self.components, self._late):
                 if late:
-                    comp.set_inputs({port: current[src] for port, src in late})
+                    comp.set_inputs({port: current[sc][sp] for port, sc, sp in late})
             self.values = current
-            self.recorder.append([self.t, *(current[k] for k in self.keys)])
+            self.recorder.append(self.t, [current[c][p] for c, p in self._ports])
             if any(c.terminate_requested() for c in self.components):
                 return False
             for comp in self.components:

@@ -2,44 +2,42 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
 
 class Recorder:
-    """Column store of float samples; columns are "time_s" and "component.port"."""
+    """Samples of float signals; columns are "time_s" and "component.port"."""
 
-    def __init__(self, columns: list[str], chunk: int = 4096) -> None:
+    def __init__(self, columns: list[str]) -> None:
         self.columns = ["time_s", *columns]
         self._index = {c: i for i, c in enumerate(self.columns)}
-        self._data = np.empty((chunk, len(self.columns)))
-        self._n = 0
+        self._rows: list[list[float]] = []
+        self._array: np.ndarray | None = None
 
-    def append(self, row: list[float]) -> None:
-        if self._n == len(self._data):
-            self._data = np.concatenate([self._data, np.empty_like(self._data)])
-        self._data[self._n] = row
-        self._n += 1
+    def append(self, t: float, values: list[float]) -> None:
+        values.insert(0, t)
+        self._rows.append(values)
+        self._array = None
 
     def __len__(self) -> int:
-        return self._n
+        return len(self._rows)
+
+    def as_array(self) -> np.ndarray:
+        if self._array is None:
+            self._array = np.array(self._rows, dtype=float).reshape(len(self._rows), len(self.columns))
+        return self._array
 
     def __getitem__(self, column: str) -> np.ndarray:
-        return self._data[: self._n, self._index[column]]
+        return self.as_array()[:, self._index[column]]
 
     def __contains__(self, column: str) -> bool:
         return column in self._index
 
-    def as_array(self) -> np.ndarray:
-        return self._data[: self._n]
-
     def write_csv(self, path: Path) -> Path:
+        """CSV with a header row; values with 12 significant digits."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(self.columns)
-            writer.writerows(np.round(self.as_array(), 12).tolist())
+        np.savetxt(path, self.as_array(), fmt="%.12g", delimiter=",", header=",".join(self.columns), comments="")
         return path

@@ -36,12 +36,15 @@ def iteration_metrics(run, path: SinusoidPath) -> list[dict]:
     it, learning = rec["controller.iteration"], rec["controller.learning"]
     force = np.column_stack([rec[c] for c in run.force_columns])
     pos = np.column_stack([rec[c] for c in run.position_columns])
+    in_iteration = learning == 1.0
+    errors = np.full(len(pos), np.nan)
+    errors[in_iteration] = path_errors(pos[in_iteration], path)
     rows = []
     for record in run.records:
         s = record.summary
         mask = (it == s.iteration) & (learning == 1.0)
         fnorm = np.linalg.norm(force[mask], axis=1)
-        err = path_errors(pos[mask], path)
+        err = errors[mask]
         rows.append({
             "iteration": s.iteration,
             "force_function": float(s.force_function_N),

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
 
 TITLES = {"proposed": "Proposed (Adam + ILC)", "adam": "Adam path optimisation [17]",
           "ilc": "Spatial ILC [14]", "none": "No learning (impedance only)"}
@@ -25,10 +23,11 @@ def _iteration_samples(run, iteration: int):
 def fig4_paths(runs: dict, path, out: Path) -> Path:
     """Fig. 4: the actual path of each iteration, per method, against the desired path."""
     desired = path.dense(2001)
-    fig, axes = plt.subplots(len(runs), 1, figsize=(7, 2.6 * len(runs)), sharex=True, squeeze=False)
+    fig = Figure(figsize=(7, 2.6 * len(runs)))
+    axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)
     for ax, (name, run) in zip(axes[:, 0], runs.items()):
         n = len(run.records)
-        colours = plt.cm.viridis(np.linspace(0, 0.9, max(n, 1)))
+        colours = colormaps["viridis"](np.linspace(0, 0.9, max(n, 1)))
         for rec, colour in zip(run.records, colours):
             _, pos, _ = _iteration_samples(run, rec.summary.iteration)
             ax.plot(pos[:, 0], pos[:, 1], color=colour, lw=1, label=f"iteration {rec.summary.iteration}")
@@ -37,15 +36,15 @@ def fig4_paths(runs: dict, path, out: Path) -> Path:
         ax.set_ylabel("y (m)")
     axes[-1, 0].set_xlabel("x (m)")
     axes[0, 0].legend(fontsize=6, ncol=3, loc="upper right")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.96, bottom=0.06, hspace=0.35)
     fig.savefig(out, dpi=120)
-    plt.close(fig)
     return out
 
 
 def fig5a_force_function(metrics: dict, out: Path, methods=("adam", "ilc", "proposed")) -> Path:
     """Fig. 5a: the force function eps_t (Eq. 6) per iteration."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     for name in methods:
         rows = metrics[name]["iterations"]
         ax.plot([r["iteration"] for r in rows], [r["force_function"] for r in rows], "o-", label=TITLES[name])
@@ -53,15 +52,15 @@ def fig5a_force_function(metrics: dict, out: Path, methods=("adam", "ilc", "prop
     ax.set_ylabel(r"force function $\varepsilon_t$ (N)")
     ax.legend()
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.95, bottom=0.15)
     fig.savefig(out, dpi=120)
-    plt.close(fig)
     return out
 
 
 def fig5b_force_iteration3(runs: dict, out: Path, methods=("adam", "ilc", "proposed"), iteration: int = 3) -> Path:
     """Fig. 5b: the interaction force |F_h| in the third iteration, along the path (x)."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     for name in methods:
         _, pos, force = _iteration_samples(runs[name], iteration)
         if len(pos):
@@ -71,7 +70,6 @@ def fig5b_force_iteration3(runs: dict, out: Path, methods=("adam", "ilc", "propo
     if ax.get_lines():
         ax.legend()
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.95, bottom=0.15)
     fig.savefig(out, dpi=120)
-    plt.close(fig)
     return out
