@@ -36,3 +36,7 @@ class ComponentError(WplError, RuntimeError):
 
 class LearningError(WplError, ValueError):
     """The learning core was given an input it cannot use."""
+
+
+class BuildError(WplError, RuntimeError):
+    """Building an FMU failed (no C compiler, compiler error); quotes the compiler output."""

@@ -11,11 +11,18 @@ def _fmt(k) -> str:
     return "not within the run" if k is None else str(k)
 
 
-def _rank_ok(a, b) -> bool:
-    """a converges in fewer iterations than b (None = never within the run)."""
+def _rank(a, b) -> str:
+    """Whether a converges in fewer iterations than b (None = not within the run)."""
+    if a is None and b is None:
+        return "undetermined (neither within the run)"
     if a is None:
-        return False
-    return b is None or a < b
+        return "no"
+    return "yes" if (b is None or a < b) else "no"
+
+
+def _order_verdict(c: dict) -> str:
+    pa, ai = _rank(c["proposed"], c["adam"]), _rank(c["adam"], c["ilc"])
+    return f"proposed < adam: {pa}; adam < ilc: {ai}"
 
 
 def comparison_markdown(scenario_name: str, metrics: dict, criterion: str, tolerance_m: float, iterations: int) -> str:
@@ -27,6 +34,9 @@ def comparison_markdown(scenario_name: str, metrics: dict, criterion: str, toler
     lines = [
         f"# {scenario_name}: reproduction beside the paper (Section IV)",
         "",
+        *([] if scenario_name == "paper-sim" else [
+            "Note: the paper's figures in this table are those of its Section IV simulation (paper-sim); "
+            "this scenario has other parameters, so the paper column is a reference, not a target.", ""]),
         f"Criterion for `iterations_to_converge`: `{criterion}` (docs/paper-notes.md, \"Convergence\"); "
         f"alternative shown beside it: `{alt_name}` (tolerance {tolerance_m} m where it applies). "
         f"{iterations} iterations per method.",
@@ -38,12 +48,10 @@ def comparison_markdown(scenario_name: str, metrics: dict, criterion: str, toler
         verdict = "matches" if conv[m] == paper else ("faster than the paper" if conv[m] is not None and conv[m] < paper
                                                         else "slower than the paper")
         lines.append(f"| iterations to converge, {m} | {paper} | {_fmt(conv[m])} | {_fmt(alt[m])} | {verdict} |")
-    order = _rank_ok(conv["proposed"], conv["adam"]) and _rank_ok(conv["adam"], conv["ilc"])
-    order_alt = _rank_ok(alt["proposed"], alt["adam"]) and _rank_ok(alt["adam"], alt["ilc"])
     lines.append(
         f"| ordering proposed < adam < ilc | 3 < 5 < 7 | {_fmt(conv['proposed'])}, {_fmt(conv['adam'])}, "
         f"{_fmt(conv['ilc'])} | {_fmt(alt['proposed'])}, {_fmt(alt['adam'])}, {_fmt(alt['ilc'])} | "
-        f"{'holds' if order else 'does not hold'} ({'holds' if order_alt else 'does not hold'} with the alternative) |")
+        f"{_order_verdict(conv)} (alternative: {_order_verdict(alt)}) |")
     if f3["proposed"] is not None:
         under = f3["proposed"] < 1.0
         below = all(f3[m] is not None and f3["proposed"] < f3[m] for m in ("adam", "ilc"))
