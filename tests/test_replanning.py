@@ -24,11 +24,11 @@ def spring(pos):
 
 def traverse(walker, force_of, spacing=0.002, max_points=10**6):
     """Drive the walker with a planner that stops on every path point; returns the path points visited."""
-    planner = ConstantSpeedPlanner(1.0, spacing, walker.waypoints[0])
+    planner = ConstantSpeedPlanner(spacing, spacing, 1.0, walker.waypoints[0])
     decision = walker.start(force_of(planner.position))
     planner.plan(decision.target)
     for n in range(max_points):
-        while not planner.advance(1.0):
+        while not planner.advance():
             pass
         decision = walker.observe(planner.position, force_of(planner.position), planner.segment_done)
         if decision.kind is DecisionKind.DONE:

@@ -44,12 +44,37 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    from .config.system_file import is_system_file
     from .reproduce import reproduce
 
+    if is_system_file(args.scenario):
+        return _simulate_system(args)
+    if args.method is None:
+        raise WplError("--method is required for a scenario file (a system file names its method)")
     scenario = _scenario(args)
     out = Path(args.out or f"results/{scenario.scenario.name}-{args.method}")
     metrics, _ = reproduce(scenario, out, methods=(args.method,), progress=not args.no_progress)
     return _report(metrics, out)
+
+
+def _simulate_system(args) -> int:
+    from tqdm import tqdm
+
+    from .reproduce import method_metrics
+    from .report.experiment import write_system_results
+    from .systems import load_system
+
+    built = load_system(args.scenario, method=args.method, iterations=args.iterations)
+    name = built.spec.system.name
+    out = Path(args.out or f"results/{name}")
+    with tqdm(total=built.iterations, unit="iteration", desc=name, disable=args.no_progress) as bar:
+        def tick(n: int) -> None:
+            bar.update(n - bar.n)
+
+        run = built.run(progress=tick)
+    metrics = method_metrics(built.scenario, run)
+    write_system_results(name, run, metrics, built.scenario.path.geometry(), out)
+    return _report({run.method: metrics}, out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,11 +93,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("simulate", help="run one method on a scenario file",
-                       description="Run one METHOD on a scenario file and write metrics.json, the time series "
-                                   "and Fig. 4 into --out.")
-    p.add_argument("scenario", help="scenario file, e.g. models/paper-sim.toml")
-    p.add_argument("--method", required=True, choices=METHOD_NAMES, help="learning method")
+    p = sub.add_parser("simulate", help="run one method on a scenario file or a co-simulated system file",
+                       description="Run one METHOD on a scenario file (plain-Python parts) and write metrics.json, "
+                                   "the time series and Fig. 4 into --out; or run a system file "
+                                   "(models/systems/*.toml: FMUs, DART, Python components) and write metrics.json, "
+                                   "the time series, Fig. 7a, 8a, 9 and Table II.")
+    p.add_argument("scenario", help="scenario file (models/paper-sim.toml) or system file (models/systems/NAME.toml)")
+    p.add_argument("--method", choices=METHOD_NAMES,
+                   help="learning method (required for a scenario file; overrides a system file's)")
     p.add_argument("--out", help="output folder (default results/<scenario>-<method>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")

@@ -21,7 +21,8 @@ def build_system(scenario: Scenario, method_name: str) -> tuple[System, Controll
     method = make_method(method_name, scenario.initial_waypoints(), scenario.learning_params())
     p = scenario.planner
     controller = ControllerBlock(method, scenario.scenario.iterations, p.speed_m_per_s, p.path_point_spacing_m,
-                                 p.return_speed_m_per_s, scenario.simulation.iteration_timeout_s, p.replan_from)
+                                 p.return_speed_m_per_s, scenario.simulation.step_s,
+                                 scenario.simulation.iteration_timeout_s, p.replan_from)
     robot = IdealRobot("robot")
     human = SpringHuman(scenario.path.geometry(), scenario.human.stiffness_N_per_m, scenario.human.target, "human")
     conns = [Connection(f"controller.ref_pos_{a}_m", f"robot.ref_pos_{a}_m") for a in AXES]

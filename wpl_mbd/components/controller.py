@@ -58,7 +58,7 @@ class ControllerBlock(Component):
     """Adam+ILC controller block (or a baseline): outputs the reference, reads the force."""
 
     def __init__(self, method: WaypointMethod, iterations: int, speed_m_per_s: float,
-                 path_point_spacing_m: float, return_speed_m_per_s: float,
+                 path_point_spacing_m: float, return_speed_m_per_s: float, step_s: float,
                  iteration_timeout_s: float = 3600.0, replan_from: str = "reference",
                  name: str = "controller") -> None:
         super().__init__(name)
@@ -67,6 +67,7 @@ class ControllerBlock(Component):
         self.description = _description(replan_from)
         self.method, self.iterations = method, int(iterations)
         self.speed, self.spacing, self.return_speed = speed_m_per_s, path_point_spacing_m, return_speed_m_per_s
+        self.h = float(step_s)  # the communication step the planner moves in
         self.timeout_s, self.replan_from = iteration_timeout_s, replan_from
         self.records: list[IterationRecord] = []
         self._force = np.zeros(3)
@@ -76,7 +77,7 @@ class ControllerBlock(Component):
     # -- protocol -------------------------------------------------------------------------
     def initialize(self, t0: float) -> None:
         waypoints = self.method.begin_iteration()
-        self.planner = ConstantSpeedPlanner(self.speed, self.spacing, waypoints[0])
+        self.planner = ConstantSpeedPlanner(self.speed, self.spacing, self.h, waypoints[0])
         self._phase, self._pending_start, self._at_point = "learning", True, False
         self._t_start = t0
 
@@ -99,15 +100,17 @@ class ControllerBlock(Component):
         }
 
     def do_step(self, t: float, h: float) -> None:
+        if abs(h - self.h) > 1e-12 * self.h:
+            raise ComponentError(self.name, t, f"communication step {h} s differs from the planner's step_s = {self.h} s")
         if self._phase == "learning":
             self._learn(t)
         if self._phase == "learning":
             if t - self._t_start > self.timeout_s:
                 raise ComponentError(self.name, t, f"iteration {self.method.iteration} did not reach P_N "
                                      f"within iteration_timeout_s = {self.timeout_s} s")
-            self._at_point = self.planner.advance(h)
+            self._at_point = self.planner.advance()
         elif self._phase == "returning":
-            self.planner.advance(h)
+            self.planner.advance()
             if self.planner.segment_done:
                 self._begin_iteration(t + h)
 

@@ -15,10 +15,12 @@ from .system import Connection, System
 
 
 class Master:
-    def __init__(self, system: System, step_s: float) -> None:
+    def __init__(self, system: System, step_s: float, record_every: int = 1) -> None:
         if not step_s > 0:
             raise WplError(f"communication step = {step_s!r} s: must be > 0")
-        self.system, self.h = system, float(step_s)
+        if record_every < 1:
+            raise WplError(f"record_every = {record_every!r}: must be >= 1")
+        self.system, self.h, self.record_every = system, float(step_s), int(record_every)
         self.components = [system.components[n] for n in system.order]
         # per component: inputs set before its outputs are read (sources earlier in the order, or
         # delayed) and inputs set after every output is known (sources later: no feedthrough there)
@@ -75,7 +77,8 @@ class Master:
                 if late:
                     comp.set_inputs({port: current[sc][sp] for port, sc, sp in late})
             self.values = current
-            self.recorder.append(self.t, [current[c][p] for c, p in self._ports])
+            if self.steps % self.record_every == 0:
+                self.recorder.append(self.t, [current[c][p] for c, p in self._ports])
             if any(c.terminate_requested() for c in self.components):
                 return False
             for comp in self.components:

@@ -73,3 +73,47 @@ def fig5b_force_iteration3(runs: dict, out: Path, methods=("adam", "ilc", "propo
     fig.subplots_adjust(left=0.13, right=0.97, top=0.95, bottom=0.15)
     fig.savefig(out, dpi=120)
     return out
+
+
+def fig8_force_over_time(run, out: Path, label: str = "") -> Path:
+    """Fig. 8: the measured interaction force |F_h| over time, iterations shaded, returns grey."""
+    rec = run.recorder
+    t = rec["time_s"]
+    force = np.linalg.norm(np.column_stack([rec[c] for c in run.force_columns]), axis=1)
+    learning = rec["controller.learning"] == 1.0
+    fig = Figure(figsize=(8, 3.2))
+    ax = fig.subplots()
+    ax.plot(t, np.where(learning, np.nan, force), lw=0.6, color="0.75", label="return to P_0")
+    ax.plot(t, np.where(learning, force, np.nan), lw=0.6, color="C0", label="iteration")
+    for rec_it in run.records:
+        ax.axvspan(rec_it.t_start_s, rec_it.t_end_s, color=f"C{rec_it.summary.iteration % 10}", alpha=0.08)
+        ax.text(0.5 * (rec_it.t_start_s + rec_it.t_end_s), ax.get_ylim()[1] * 0.95 if len(force) else 1.0,
+                f"{rec_it.summary.iteration}", ha="center", va="top", fontsize=8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("|F_h| measured (N)")
+    ax.set_title(f"Interaction force {label}".strip())
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.15)
+    fig.savefig(out, dpi=120)
+    return out
+
+
+def fig9_per_iteration(metrics_by_label: dict[str, list[dict]], out: Path) -> Path:
+    """Fig. 9 a-c: mean path error, maximum force and force function per iteration, per run."""
+    fig = Figure(figsize=(11, 3.2))
+    axes = fig.subplots(1, 3)
+    keys = (("mean_path_error_m", "(a) mean path error (m)"), ("max_force_N", "(b) max interaction force (N)"),
+            ("force_function", r"(c) force function $\varepsilon_t$ (N)"))
+    for ax, (key, title) in zip(axes, keys):
+        for label, rows in metrics_by_label.items():
+            ax.plot([r["iteration"] for r in rows], [r[key] for r in rows], "o-", label=label)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0].axhline(0.015, color="k", ls=":", lw=1)
+    if len(metrics_by_label) > 1:
+        axes[0].legend(fontsize=7)
+    fig.subplots_adjust(left=0.06, right=0.99, top=0.9, bottom=0.16, wspace=0.3)
+    fig.savefig(out, dpi=120)
+    return out

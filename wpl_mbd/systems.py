@@ -1,0 +1,165 @@
+"""Build a co-simulation from a system file: the slot fillers, the scenario bindings, the run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .components.controller import ControllerBlock
+from .components.ideal_robot import IdealRobot
+from .components.protocol import Component
+from .components.spring_human import TARGETS, SpringHuman
+from .config.scenario import Scenario, load_scenario
+from .config.system_file import SystemFile, load_system_file
+from .cosim import Connection, Master, System
+from .errors import ConfigError
+from .learning import make_method
+from .simulation import MethodRun, max_steps, sources_of
+
+AXES = ("x", "y", "z")
+PYTHON_MODELS = ("controller", "ideal_robot", "spring_human")
+
+
+def scenario_bindings(scenario: Scenario) -> dict[str, float]:
+    """Parameter values a component gets from the scenario unless its system file sets them."""
+    p = scenario.path
+    start = scenario.initial_waypoints()[0]
+    return {
+        "path_amplitude_m": p.amplitude_m, "path_omega_rad_per_m": p.omega_rad_per_m,
+        "path_phase_rad": p.phase_rad, "path_offset_m": p.offset_m, "path_x_start_m": p.x_start_m,
+        "path_x_end_m": p.x_end_m, "plane_z_m": p.plane_z_m,
+        "start_x_m": float(start[0]), "start_y_m": float(start[1]), "start_z_m": float(start[2]),
+    }
+
+
+def _bind(declared: list[str], given: dict, bindings: dict) -> dict:
+    out = {k: v for k, v in bindings.items() if k in declared}
+    out.update(given)
+    return out
+
+
+def _python(name: str, cfg, scenario: Scenario, method: str, iterations: int, step_s: float, file: str) -> Component:
+    where = f"components.{name}"
+    params = dict(cfg.parameters)
+    if cfg.model == "controller":
+        if params:
+            raise ConfigError(file, f"{where}.parameters", params, "the controller takes its parameters from the scenario file")
+        p = scenario.planner
+        learner = make_method(method, scenario.initial_waypoints(), scenario.learning_params())
+        return ControllerBlock(learner, iterations, p.speed_m_per_s, p.path_point_spacing_m, p.return_speed_m_per_s,
+                               step_s, scenario.simulation.iteration_timeout_s, p.replan_from, name=name)
+    if cfg.model == "ideal_robot":
+        if params:
+            raise ConfigError(file, f"{where}.parameters", params, "ideal_robot has no parameters")
+        return IdealRobot(name)
+    if cfg.model == "spring_human":
+        allowed = {"stiffness_N_per_m", "target"}
+        for key in params:
+            if key not in allowed:
+                raise ConfigError(file, f"{where}.parameters.{key}", params[key], f"unknown parameter; allowed: {sorted(allowed)}")
+        k = params.get("stiffness_N_per_m", scenario.human.stiffness_N_per_m)
+        target = params.get("target", scenario.human.target)
+        if target not in TARGETS:
+            raise ConfigError(file, f"{where}.parameters.target", target, f"must be one of {TARGETS}")
+        return SpringHuman(scenario.path.geometry(), float(k), target, name)
+    raise ConfigError(file, f"{where}.model", cfg.model, f"python models are {PYTHON_MODELS}")
+
+
+def _fmu(name: str, cfg, bindings: dict, base: Path, file: str) -> Component:
+    from .components.fmu import FmuComponent
+    from .fmu_build import model_names
+
+    model = cfg.model
+    if model not in model_names():
+        path = (base / model).resolve()
+        if not path.is_file():
+            raise ConfigError(file, f"components.{name}.model", model,
+                              f"an FMU of ours ({', '.join(model_names())}) or the path of a .fmu file")
+        model = str(path)
+    comp = FmuComponent(name, model)
+    declared = [p.name for p in comp.description.parameters]
+    for key in cfg.parameters:
+        if key not in declared:
+            raise ConfigError(file, f"components.{name}.parameters.{key}", cfg.parameters[key],
+                              f"not a parameter of FMU '{comp.info.model_identifier}'; parameters: {declared}")
+    comp.set_parameters(_bind(declared, dict(cfg.parameters), bindings))
+    return comp
+
+
+def _dart(name: str, cfg, bindings: dict, file: str) -> Component:
+    from .components.dart_sawyer import DartSawyer
+
+    if cfg.model != "sawyer":
+        raise ConfigError(file, f"components.{name}.model", cfg.model, "dart models are ('sawyer',)")
+    declared = [p.name for p in DartSawyer.description.parameters]
+    for key in cfg.parameters:
+        if key not in declared:
+            raise ConfigError(file, f"components.{name}.parameters.{key}", cfg.parameters[key],
+                              f"not a parameter of the DART Sawyer; parameters: {declared}")
+    return DartSawyer(name, **_bind(declared, dict(cfg.parameters), bindings))
+
+
+class BuiltSystem:
+    """A validated system ready to run, with its scenario and controller."""
+
+    def __init__(self, spec: SystemFile, file: Path, scenario: Scenario, method: str | None = None,
+                 iterations: int | None = None) -> None:
+        self.spec, self.file = spec, Path(file)
+        self.method = method or spec.system.method
+        self.iterations = iterations or spec.system.iterations or scenario.scenario.iterations
+        self.scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(
+            update={"iterations": self.iterations})})
+        bindings = scenario_bindings(scenario)
+        components = []
+        for name, cfg in spec.components.items():
+            if cfg.kind == "python":
+                comp = _python(name, cfg, self.scenario, self.method, self.iterations, spec.system.step_s, str(file))
+            elif cfg.kind == "fmu":
+                comp = _fmu(name, cfg, bindings, self.file.parent, str(file))
+            elif cfg.kind == "dart":
+                comp = _dart(name, cfg, bindings, str(file))
+            else:
+                raise ConfigError(str(file), f"components.{name}.kind", cfg.kind,
+                                  "hardware-in-the-loop adapters are not available in this version")
+            components.append(comp)
+        conns = [Connection(s, d, c.delayed) for c in spec.connections for s, d in c.expanded()]
+        self.system = System(components, conns, file=str(file))
+        self.controller = next(c for c in components if isinstance(c, ControllerBlock))
+
+    def run(self, progress=None) -> MethodRun:
+        """Run until the controller has done its iterations; keeps the record on failure."""
+        c = self.controller
+        master = Master(self.system, self.spec.system.step_s, record_every=self.spec.system.record_every_steps)
+        tick = (lambda m: progress(len(c.records))) if progress else None
+        error = None
+        try:
+            master.initialize(0.0)
+            sim = self.scenario.simulation.model_copy(update={"step_s": self.spec.system.step_s})
+            master.run(max_steps(self.scenario.model_copy(update={"simulation": sim})), progress=tick)
+        except Exception as exc:  # keep the partial record; the caller reports the error
+            error = f"{type(exc).__name__}: {exc}"
+        finally:
+            master.terminate()
+        n = c.name
+        forces = sources_of(self.system, [f"{n}.force_{a}_N" for a in AXES])
+        positions = _position_columns(self.system, n)
+        return MethodRun(self.method, master.recorder, c.records, master.steps, error, forces, positions)
+
+
+def _position_columns(system: System, controller: str) -> tuple[str, ...]:
+    """The hand position: what feeds the controller's measured position, else the robot's output."""
+    feeds = {c.dst: c.src for c in system.connections}
+    keys = [f"{controller}.pos_{a}_m" for a in AXES]
+    if all(k in feeds for k in keys):
+        return tuple(feeds[k] for k in keys)
+    for comp in system.components.values():
+        names = comp.description.output_names
+        if all(f"pos_{a}_m" in names for a in AXES) and comp.name != controller:
+            return tuple(f"{comp.name}.pos_{a}_m" for a in AXES)
+    raise ConfigError(system.file or "<system>", "connections", None, "no hand position output (pos_x_m, ...) found")
+
+
+def load_system(path: str | Path, method: str | None = None, iterations: int | None = None) -> BuiltSystem:
+    spec, scenario_path = load_system_file(path)
+    return BuiltSystem(spec, Path(path), load_scenario(scenario_path), method, iterations)
