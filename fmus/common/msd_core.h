@@ -1,0 +1,250 @@
+/* msd_core.h - mass-spring-damper human arm, shared by msd_human (MSD_DELAYED 0) and
+ * msd_human_delayed (MSD_DELAYED 1). Included once by the model's .c file.
+ *
+ * The hand (mass m, position x_a, velocity v_a, per axis) is pulled by the arm towards the
+ * voluntary point X_v(t) and touches the robot handle through a contact spring-damper:
+ *     m dv_a/dt = K (X_v - x_a) + D (V_v - v_a) - F_c,
+ *     F_c = K_c (x_a - X) + D_c (v_a - V)      (output: force on the robot)
+ * X_v is a minimum-jerk traversal of the desired path (the voluntary motion the spring of
+ * Eq. (4) stands for): tau = clamp((t - t_start) / T_k, 0, 1),
+ *     x_v = x_start + (x_end - x_start)(10 tau^3 - 15 tau^4 + 6 tau^5), y_v = y_d(x_v), z_v = plane_z.
+ * T_k = period_s (1 + period_spread u_k), u_k = 2 U(seed, k) - 1, U = splitmix64 uniform.
+ *
+ * Iterations and grip (evaluated in fmi2DoStep, so they act from the next communication point):
+ * the first fmi2DoStep and every change of `iteration` arm a restart; at the first step with
+ * learning = 1 after that, the voluntary motion restarts (t_start = t) and the hand re-grips
+ * the handle: x_a = X, v_a = V. learning = 0 releases the handle (force 0); learning back to 1
+ * without a new iteration re-grips without restarting the motion. Before the first step the
+ * force is 0. Integration: classical RK4 with n = ceil(h / substep_s) equal substeps, robot
+ * inputs held over the step.
+ *
+ * MSD_DELAYED: the robot position/velocity used (contact force, re-grip) are the inputs
+ * delayed by reaction_delay_s: X(t - d), linear interpolation over the inputs recorded at past
+ * fmi2DoStep calls, the first recorded value before that, the last one after it. The output at
+ * a communication point never uses the input set at that point (it is read from the history
+ * of earlier steps), so there is no direct feedthrough; for d smaller than the step the delay
+ * is effectively one step. In fmi2DoStep(t, h) the record at t is used (exact for any d).
+ */
+#include <stdint.h>
+
+#include "wpl_util.h"
+
+const char REAL_CAUSALITY[N_REAL] = {
+    [VR_POS_X] = 'i', [VR_POS_Y] = 'i', [VR_POS_Z] = 'i', [VR_VEL_X] = 'i', [VR_VEL_Y] = 'i', [VR_VEL_Z] = 'i',
+    [VR_ITERATION] = 'i', [VR_LEARNING] = 'i',
+    [VR_FORCE_X] = 'o', [VR_FORCE_Y] = 'o', [VR_FORCE_Z] = 'o',
+    [VR_MASS] = 'p', [VR_STIFFNESS] = 'p', [VR_DAMPING] = 'p', [VR_CONTACT_STIFFNESS] = 'p',
+    [VR_CONTACT_DAMPING] = 'p', [VR_PERIOD] = 'p', [VR_PERIOD_SPREAD] = 'p', [VR_SUBSTEP] = 'p',
+#if MSD_DELAYED
+    [VR_REACTION_DELAY] = 'p',
+#endif
+    [VR_PATH + 0] = 'p', [VR_PATH + 1] = 'p', [VR_PATH + 2] = 'p', [VR_PATH + 3] = 'p', [VR_PATH + 4] = 'p',
+    [VR_PATH + 5] = 'p', [VR_PATH + 6] = 'p',
+    [VR_VOLUNTARY_X] = 'l', [VR_VOLUNTARY_Y] = 'l', [VR_VOLUNTARY_Z] = 'l',
+    [VR_HAND_X] = 'l', [VR_HAND_Y] = 'l', [VR_HAND_Z] = 'l', [VR_ITERATION_PERIOD] = 'l', [VR_ITERATION_START] = 'l'};
+
+const char *const REAL_NAMES[N_REAL] = {
+    [VR_POS_X] = "pos_x_m", [VR_POS_Y] = "pos_y_m", [VR_POS_Z] = "pos_z_m",
+    [VR_VEL_X] = "vel_x_m_per_s", [VR_VEL_Y] = "vel_y_m_per_s", [VR_VEL_Z] = "vel_z_m_per_s",
+    [VR_ITERATION] = "iteration", [VR_LEARNING] = "learning",
+    [VR_FORCE_X] = "force_x_N", [VR_FORCE_Y] = "force_y_N", [VR_FORCE_Z] = "force_z_N",
+    [VR_MASS] = "hand_mass_kg", [VR_STIFFNESS] = "stiffness_N_per_m", [VR_DAMPING] = "damping_N_s_per_m",
+    [VR_CONTACT_STIFFNESS] = "contact_stiffness_N_per_m", [VR_CONTACT_DAMPING] = "contact_damping_N_s_per_m",
+    [VR_PERIOD] = "period_s", [VR_PERIOD_SPREAD] = "period_spread", [VR_SUBSTEP] = "substep_s",
+#if MSD_DELAYED
+    [VR_REACTION_DELAY] = "reaction_delay_s",
+#endif
+    [VR_PATH + 0] = "path_amplitude_m", [VR_PATH + 1] = "path_omega_rad_per_m", [VR_PATH + 2] = "path_phase_rad",
+    [VR_PATH + 3] = "path_offset_m", [VR_PATH + 4] = "path_x_start_m", [VR_PATH + 5] = "path_x_end_m",
+    [VR_PATH + 6] = "plane_z_m",
+    [VR_VOLUNTARY_X] = "voluntary_x_m", [VR_VOLUNTARY_Y] = "voluntary_y_m", [VR_VOLUNTARY_Z] = "voluntary_z_m",
+    [VR_HAND_X] = "hand_x_m", [VR_HAND_Y] = "hand_y_m", [VR_HAND_Z] = "hand_z_m",
+    [VR_ITERATION_PERIOD] = "iteration_period_s", [VR_ITERATION_START] = "iteration_start_s"};
+
+const char INTEGER_CAUSALITY[N_INTEGER] = {'p'};
+const char *const INTEGER_NAMES[N_INTEGER] = {"seed"};
+
+void model_defaults(Instance *c) {
+    memset(c->r, 0, sizeof c->r);
+    c->r[VR_LEARNING] = 1.0;
+    c->r[VR_MASS] = 1.5;
+    c->r[VR_STIFFNESS] = 200.0;
+    c->r[VR_DAMPING] = 20.0;
+    c->r[VR_CONTACT_STIFFNESS] = 2000.0;
+    c->r[VR_CONTACT_DAMPING] = 50.0;
+    c->r[VR_PERIOD] = 50.0;
+    c->r[VR_PERIOD_SPREAD] = 0.15;
+    c->r[VR_SUBSTEP] = 1e-4;
+#if MSD_DELAYED
+    c->r[VR_REACTION_DELAY] = 0.15;
+#endif
+    c->r[VR_PATH + 0] = 0.2; /* paper simulation path */
+    c->r[VR_PATH + 1] = 10.0 * WPL_PI / 3.0;
+    c->r[VR_PATH + 2] = 4.0 * WPL_PI / 3.0;
+    c->r[VR_PATH + 3] = 0.44;
+    c->r[VR_PATH + 4] = -0.7;
+    c->r[VR_PATH + 5] = -0.1;
+    c->r[VR_PATH + 6] = 0.0;
+    c->i[VR_SEED] = 0;
+}
+
+static long long iteration_input(const Instance *c) {
+    return llround(wpl_clamp(c->r[VR_ITERATION], -1e15, 1e15));
+}
+
+/* T_k = period_s (1 + period_spread u_k), u_k uniform in [-1, 1) */
+static double iteration_period(const Instance *c, long long k) {
+    double u = 2.0 * wpl_uniform((uint64_t)(int64_t)c->i[VR_SEED], (uint64_t)(int64_t)k) - 1.0;
+    return c->r[VR_PERIOD] * (1.0 + c->r[VR_PERIOD_SPREAD] * u);
+}
+
+/* minimum-jerk voluntary point X_v(t) and its velocity V_v(t) */
+static void voluntary(const Instance *c, const WplPath *p, double t, double *X, double *V) {
+    double tau = wpl_clamp((t - c->m.t_start) / c->m.period, 0.0, 1.0);
+    double tau3 = tau * tau * tau, span = p->x_end - p->x_start;
+    double shape = 10.0 * tau3 - 15.0 * tau3 * tau + 6.0 * tau3 * tau * tau;
+    double rate = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / c->m.period; /* d shape / dt */
+    X[0] = p->x_start + span * shape;
+    V[0] = span * rate;
+    X[1] = wpl_path_y(p, X[0]);
+    V[1] = wpl_path_dy(p, X[0]) * V[0];
+    X[2] = p->plane_z;
+    V[2] = 0.0;
+}
+
+static int check_parameter(Instance *c, int vr, double lo, int lo_inclusive, double hi) {
+    double v = c->r[vr];
+    if ((lo_inclusive ? v >= lo : v > lo) && v < hi) return 1;
+    wpl_log(c, fmi2Error, "logStatusError", "%s = %g must be %s %g%s", REAL_NAMES[vr], v, lo_inclusive ? ">=" : ">",
+            lo, hi < INFINITY ? " and < 1" : "");
+    return 0;
+}
+
+fmi2Status model_initialize(Instance *c) {
+    int k;
+    if (!check_parameter(c, VR_MASS, 0.0, 0, INFINITY) || !check_parameter(c, VR_STIFFNESS, 0.0, 1, INFINITY) ||
+        !check_parameter(c, VR_DAMPING, 0.0, 1, INFINITY) ||
+        !check_parameter(c, VR_CONTACT_STIFFNESS, 0.0, 1, INFINITY) ||
+        !check_parameter(c, VR_CONTACT_DAMPING, 0.0, 1, INFINITY) || !check_parameter(c, VR_PERIOD, 0.0, 0, INFINITY) ||
+        !check_parameter(c, VR_PERIOD_SPREAD, 0.0, 1, 1.0) || !check_parameter(c, VR_SUBSTEP, 0.0, 0, INFINITY))
+        return fmi2Error;
+#if MSD_DELAYED
+    if (!check_parameter(c, VR_REACTION_DELAY, 0.0, 1, INFINITY)) return fmi2Error;
+    history_clear(&c->m.history, 6);
+#endif
+    for (k = 0; k < 3; k++) {
+        c->m.xa[k] = c->r[VR_POS_X + k];
+        c->m.va[k] = c->r[VR_VEL_X + k];
+    }
+    c->m.gripping = 0;
+    c->m.started = 0;
+    c->m.restart_pending = 0;
+    c->m.iteration = iteration_input(c);
+    c->m.t_start = c->time;
+    c->m.period = iteration_period(c, c->m.iteration);
+    return fmi2OK;
+}
+
+/* robot pos (0..2) and vel (3..5) as the human sees them at communication point t */
+static void robot_state(const Instance *c, double t, double *robot) {
+#if MSD_DELAYED
+    if (c->m.history.count > 0) {
+        history_read(&c->m.history, t - c->r[VR_REACTION_DELAY], robot);
+        return;
+    }
+#endif
+    (void)t;
+    memcpy(robot, c->r + VR_POS_X, 6 * sizeof(double));
+}
+
+void model_outputs(Instance *c) {
+    WplPath p = wpl_path_at(c->r + VR_PATH);
+    double robot[6], Xv[3], Vv[3];
+    int k;
+    robot_state(c, c->time, robot);
+    voluntary(c, &p, c->time, Xv, Vv);
+    for (k = 0; k < 3; k++) {
+        c->r[VR_FORCE_X + k] = c->m.gripping ? c->r[VR_CONTACT_STIFFNESS] * (c->m.xa[k] - robot[k]) +
+                                                   c->r[VR_CONTACT_DAMPING] * (c->m.va[k] - robot[3 + k])
+                                             : 0.0;
+        c->r[VR_VOLUNTARY_X + k] = Xv[k];
+        c->r[VR_HAND_X + k] = c->m.xa[k];
+    }
+    c->r[VR_ITERATION_PERIOD] = c->m.period;
+    c->r[VR_ITERATION_START] = c->m.t_start;
+}
+
+/* hand acceleration for one axis */
+static double acceleration(const Instance *c, double xv, double vv, double X, double V, double x, double v) {
+    double contact = c->r[VR_CONTACT_STIFFNESS] * (x - X) + c->r[VR_CONTACT_DAMPING] * (v - V);
+    return (c->r[VR_STIFFNESS] * (xv - x) + c->r[VR_DAMPING] * (vv - v) - contact) / c->r[VR_MASS];
+}
+
+static void integrate(Instance *c, double t, double h, const double *robot) {
+    WplPath p = wpl_path_at(c->r + VR_PATH);
+    long n = (long)ceil(h / c->r[VR_SUBSTEP] - 1e-9), j;
+    double dt;
+    int k;
+    if (n < 1) n = 1;
+    dt = h / (double)n;
+    for (j = 0; j < n; j++) {
+        double t0 = t + (double)j * dt, X0[3], V0[3], X1[3], V1[3], X2[3], V2[3];
+        voluntary(c, &p, t0, X0, V0);
+        voluntary(c, &p, t0 + 0.5 * dt, X1, V1);
+        voluntary(c, &p, t0 + dt, X2, V2);
+        for (k = 0; k < 3; k++) {
+            double X = robot[k], V = robot[3 + k], x = c->m.xa[k], v = c->m.va[k];
+            double k1x = v, k1v = acceleration(c, X0[k], V0[k], X, V, x, v);
+            double k2x = v + 0.5 * dt * k1v, k2v = acceleration(c, X1[k], V1[k], X, V, x + 0.5 * dt * k1x, k2x);
+            double k3x = v + 0.5 * dt * k2v, k3v = acceleration(c, X1[k], V1[k], X, V, x + 0.5 * dt * k2x, k3x);
+            double k4x = v + dt * k3v, k4v = acceleration(c, X2[k], V2[k], X, V, x + dt * k3x, k4x);
+            c->m.xa[k] = x + dt / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+            c->m.va[k] = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        }
+    }
+}
+
+fmi2Status model_do_step(Instance *c, double t, double h) {
+    double robot[6];
+    long long k = iteration_input(c);
+    int learning = c->r[VR_LEARNING] > 0.5, j;
+#if MSD_DELAYED
+    if (!history_push(c, &c->m.history, t, c->r + VR_POS_X)) {
+        wpl_log(c, fmi2Error, "logStatusError", "out of memory for the delay history");
+        return fmi2Error;
+    }
+    history_prune(&c->m.history, t - c->r[VR_REACTION_DELAY]);
+#endif
+    robot_state(c, t, robot);
+    if (!c->m.started || k != c->m.iteration) {
+        c->m.started = 1;
+        c->m.iteration = k;
+        c->m.restart_pending = 1;
+    }
+    if (!learning) {
+        if (c->m.gripping) wpl_log(c, fmi2OK, "logEvents", "t = %g s: learning = 0, the hand lets go", t);
+        c->m.gripping = 0;
+    } else if (c->m.restart_pending || !c->m.gripping) {
+        if (c->m.restart_pending) {
+            c->m.restart_pending = 0;
+            c->m.t_start = t;
+            c->m.period = iteration_period(c, k);
+            wpl_log(c, fmi2OK, "logEvents", "t = %g s: iteration %lld starts, T_k = %g s", t, k, c->m.period);
+        }
+        for (j = 0; j < 3; j++) { /* (re-)grip the handle */
+            c->m.xa[j] = robot[j];
+            c->m.va[j] = robot[3 + j];
+        }
+        c->m.gripping = 1;
+    }
+    if (c->m.gripping) integrate(c, t, h, robot);
+    return fmi2OK;
+}
+
+void model_free(Instance *c) {
+#if MSD_DELAYED
+    history_free(c, &c->m.history);
+#else
+    (void)c;
+#endif
+}

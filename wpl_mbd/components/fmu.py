@@ -1,0 +1,526 @@
+"""FmuComponent: any FMI 2.0 co-simulation FMU as a component, run through fmpy's ``FMU2Slave``.
+
+The model description gives the ports (inputs, outputs, parameters with units and start
+values) and the feedthrough (``<ModelStructure><Outputs>``: an output without a
+``dependencies`` attribute depends on every input; ``dependencies=""`` on none). Each FMU file
+is extracted once into a cache keyed by its SHA-256 (``$WPL_MBD_FMU_CACHE`` or
+``<tmp>/wpl_mbd_fmu_cache``); a source-only FMU is compiled there with ``fmu_build``.
+
+Every FMI call goes through one checked wrapper (``_Fmi.bind``) that raises
+:class:`~wpl_mbd.errors.ComponentError` naming the FMI function, the status and the instance,
+with the FMU's last log messages. The step loop uses preallocated ctypes arrays.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping
+
+from wpl_mbd.components.protocol import Component, ComponentDescription, Port
+from wpl_mbd.errors import ComponentError, ConfigError
+
+_log = logging.getLogger("wpl_mbd.fmu")
+
+STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
+_FMI2_TERMINATED = 3  # fmi2StatusKind fmi2Terminated
+
+#: FMU unit spellings mapped to the protocol's unit strings (protocol.UNITS); others are kept.
+UNIT_ALIASES = {
+    "": "1", "-": "1", "1/1": "1",
+    "m/s^2": "m/s2", "m/s/s": "m/s2", "m.s-2": "m/s2", "m/s**2": "m/s2",
+    "m.s-1": "m/s", "rad.s-1": "rad/s",
+    "Nm": "N.m", "N*m": "N.m", "N m": "N.m", "m.N": "N.m",
+    "N*s/m": "N.s/m", "Ns/m": "N.s/m", "N.s.m-1": "N.s/m", "N.m-1": "N/m", "N*m^-1": "N/m",
+    "sec": "s",
+}
+
+
+def fmu_unit(unit: str | None) -> str:
+    """Protocol unit string for an FMU unit name (no unit: "1", dimensionless)."""
+    if unit is None:
+        return "1"
+    return UNIT_ALIASES.get(unit.strip(), unit.strip())
+
+
+@dataclass(frozen=True)
+class FmuVariable:
+    """One scalar variable of an FMU, as far as the component needs it."""
+
+    name: str
+    value_reference: int
+    type: str  # "Real", "Integer", "Boolean", "Enumeration", "String"
+    causality: str
+    variability: str
+    unit: str
+    start: float | None
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class FmuInfo:
+    """An extracted FMU: where it is, what it declares, and its component description."""
+
+    path: Path
+    digest: str
+    unzip_dir: Path
+    model_description: object  # fmpy.model_description.ModelDescription
+    variables: Mapping[str, FmuVariable]
+    description: ComponentDescription
+
+    @property
+    def model_identifier(self) -> str:
+        return self.model_description.coSimulation.modelIdentifier
+
+
+_infos: dict[tuple, FmuInfo] = {}
+
+
+def cache_root() -> Path:
+    """Directory of extracted FMUs, one sub-folder per file hash."""
+    return Path(os.environ.get("WPL_MBD_FMU_CACHE") or Path(tempfile.gettempdir()) / "wpl_mbd_fmu_cache")
+
+
+def _start(v) -> float | None:
+    if v.start is None:
+        return None
+    if v.type == "Boolean":
+        return 1.0 if str(v.start).strip().lower() in ("true", "1") else 0.0
+    if v.type == "String":
+        return None
+    return float(v.start)
+
+
+def _extract(path: Path, digest: str) -> Path:
+    """Extract ``path`` into the cache once (atomic rename; concurrent processes are safe)."""
+    root = cache_root()
+    target = root / digest
+    if (target / "modelDescription.xml").is_file():
+        return target
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{digest}-"))
+    try:
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(tmp)
+        try:
+            os.rename(tmp, target)
+        except OSError:  # another process extracted it first
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+def _ensure_binary(info_dir: Path, md, component: str) -> None:
+    """Compile the FMU's sources into the cache when it ships no binary for this platform."""
+    from wpl_mbd import fmu_build
+
+    plat, ext = fmu_build.platform_binary()
+    identifier = md.coSimulation.modelIdentifier
+    library = info_dir / "binaries" / plat / f"{identifier}{ext}"
+    if library.is_file():
+        return
+    files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles if md.buildConfigurations else []
+    if not files:
+        raise ComponentError(component, None, f"FMU '{md.modelName}' has no binary for {plat} and no sources")
+    sources = info_dir / "sources"
+    staged = library.with_name(f".{library.name}.{os.getpid()}")
+    fmu_build.compile_shared_library([sources / f for f in files], [fmu_build.fmi_include_dir(), sources], staged)
+    os.replace(staged, library)
+
+
+def load_fmu(fmu: str | os.PathLike, component: str = "?") -> FmuInfo:
+    """Read and extract an FMI 2.0 co-simulation FMU (cached per file content)."""
+    from fmpy import read_model_description
+
+    path = Path(fmu).resolve()
+    try:
+        st = path.stat()
+    except OSError as e:
+        raise ComponentError(component, None, f"cannot read FMU {path}: {e}") from e
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key in _infos:
+        return _infos[key]
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:24]
+    for info in _infos.values():
+        if info.digest == digest:
+            _infos[key] = info
+            return info
+    unzip_dir = _extract(path, digest)
+    md = read_model_description(str(unzip_dir / "modelDescription.xml"))
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise ComponentError(component, None, f"{path} is not an FMI 2.0 co-simulation FMU "
+                             f"(fmiVersion {md.fmiVersion}, coSimulation: {md.coSimulation is not None})")
+    _ensure_binary(unzip_dir, md, component)
+    variables = {}
+    for v in md.modelVariables:
+        unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType is not None else None)
+        variables[v.name] = FmuVariable(v.name, v.valueReference, v.type, v.causality, v.variability,
+                                        fmu_unit(unit), _start(v), v.description or "")
+    info = FmuInfo(path, digest, unzip_dir, md, variables, _describe(md, variables))
+    _infos[key] = info
+    return info
+
+
+def _describe(md, variables: Mapping[str, FmuVariable]) -> ComponentDescription:
+    def ports(causality):
+        return tuple(Port(v.name, v.unit, v.description, v.start if causality != "output" else None)
+                     for v in variables.values() if v.causality == causality and v.type != "String")
+
+    inputs, outputs = ports("input"), ports("output")
+    input_names = [p.name for p in inputs]
+    listed = {u.variable.name: u for u in md.outputs}
+    feedthrough: frozenset | None = None
+    if all(p.name in listed for p in outputs):
+        pairs = set()
+        for out in outputs:
+            deps = listed[out.name].dependencies
+            names = input_names if deps is None else [d.name for d in deps if d.causality == "input"]
+            pairs.update((i, out.name) for i in names)
+        feedthrough = frozenset(pairs)
+    return ComponentDescription(
+        kind=f"fmu:{md.coSimulation.modelIdentifier}", inputs=inputs, outputs=outputs,
+        parameters=ports("parameter"), feedthrough=feedthrough, description=md.description or "")
+
+
+def describe_fmu(fmu: str | os.PathLike) -> ComponentDescription:
+    """The ComponentDescription of an FMU file, without instantiating it."""
+    return load_fmu(fmu).description
+
+
+class _Fmi:
+    """The one checked path for FMI calls of one instance."""
+
+    def __init__(self, slave, owner: "FmuComponent") -> None:
+        self._functions = slave._functions
+        self._owner = owner
+
+    def bind(self, fname: str):
+        """The FMI function ``fname`` wrapped with the status check (fmi2Instantiate/FreeInstance: raw)."""
+        f = self._functions[fname]
+        if fname in ("fmi2Instantiate", "fmi2FreeInstance"):  # return a pointer / nothing
+            return f
+        check = self.check
+
+        def call(*args):
+            status = f(*args)
+            if status:
+                check(fname, status)
+            return status
+
+        return call
+
+    def check(self, fname: str, status: int) -> None:
+        """Log a warning; raise ComponentError for discard, error, fatal, pending (not a terminated step)."""
+        owner = self._owner
+        label = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"illegal status {status}"
+        if status == 1:
+            _log.warning("%s: %s returned fmi2Warning%s", owner.name, fname, owner._log_text())
+            return
+        if status == 2 and fname == "fmi2DoStep" and owner._step_terminated():
+            owner._terminated = True
+            return
+        owner._failed = True
+        raise ComponentError(owner.name, owner._time,
+                             f"{fname} returned {label} (instance '{owner.instance_name}'){owner._log_text()}")
+
+
+class FmuComponent(Component):
+    """An FMI 2.0 co-simulation FMU as a component.
+
+    Parameters
+    ----------
+    name : str
+        Component name (also the default FMI instance name).
+    fmu : str or path
+        Path of the ``.fmu``, or the name of a wpl-mbd FMU in ``fmus/`` (built on demand).
+    parameters : mapping, optional
+        Parameter values by name, applied in initialisation mode.
+    instance_name : str, optional
+        FMI instance name (default: ``name``).
+    required_inputs : iterable of str
+        Inputs to mark as required (``Port.start = None``) although the FMU gives a start value.
+    logging_on : bool
+        Passed to fmi2Instantiate; FMU messages go to the ``wpl_mbd.fmu`` logger.
+    """
+
+    def __init__(self, name: str, fmu: str | os.PathLike, parameters: Mapping[str, float] | None = None, *,
+                 instance_name: str | None = None, required_inputs: Iterable[str] = (),
+                 logging_on: bool = False) -> None:
+        super().__init__(name)
+        if isinstance(fmu, str) and not fmu.endswith(".fmu") and os.sep not in fmu and not os.path.exists(fmu):
+            from wpl_mbd.fmu_build import ensure_fmu
+
+            fmu = ensure_fmu(fmu)
+        self.info = load_fmu(fmu, name)
+        self.instance_name = instance_name or name
+        self.logging_on = logging_on
+        desc = self.info.description
+        required = set(required_inputs)
+        unknown = required - set(desc.input_names)
+        if unknown:
+            raise ConfigError(str(self.info.path), "required_inputs", sorted(unknown),
+                              f"not inputs of FMU '{self.info.model_identifier}'; inputs: {', '.join(desc.input_names)}")
+        if required:
+            desc = ComponentDescription(
+                desc.kind, tuple(Port(p.name, p.unit, p.description, None if p.name in required else p.start)
+                                 for p in desc.inputs),
+                desc.outputs, desc.parameters, desc.feedthrough, desc.description)
+        self.description = desc
+        self._parameters: dict[str, float] = {}
+        self.set_parameters(parameters or {})
+        self._slave = None
+        self._c = None
+        self._time: float | None = None
+        self._terminated = False
+        self._failed = False
+        self._messages: collections.deque = collections.deque(maxlen=8)
+        self._setup_ports()
+
+    # ---------------------------------------------------------------- set-up
+
+    def _setup_ports(self) -> None:
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        groups = {"Real": (fmi2Real, ("Real",)), "Integer": (fmi2Integer, ("Integer", "Enumeration")),
+                  "Boolean": (fmi2Boolean, ("Boolean",))}
+        v = self.info.variables
+
+        def arrays(names, group):
+            ctype, types = groups[group]
+            sel = [n for n in names if v[n].type in types]
+            vr = (fmi2ValueReference * len(sel))(*(v[n].value_reference for n in sel))
+            return sel, vr, (ctype * len(sel))()
+
+        ins, outs = self.description.input_names, self.description.output_names
+        self._in = {t: arrays(ins, t) for t in ("Real", "Integer", "Boolean")}
+        self._out = {t: arrays(outs, t) for t in ("Real", "Integer", "Boolean")}
+        for t, (sel, _, buf) in self._in.items():  # inputs start at their start values
+            for i, n in enumerate(sel):
+                buf[i] = int(v[n].start or 0) if t != "Real" else (v[n].start or 0.0)
+        self._rin_index = {n: i for i, n in enumerate(self._in["Real"][0])}
+        self._other_in = {n: (t, i) for t in ("Integer", "Boolean") for i, n in enumerate(self._in[t][0])}
+        self._rout_names = tuple(self._out["Real"][0])
+        self._only_real = not (self._in["Integer"][0] or self._in["Boolean"][0]
+                               or self._out["Integer"][0] or self._out["Boolean"][0])
+
+    def set_parameters(self, values: Mapping[str, float]) -> None:
+        """Set parameter values by name (applied at the next ``initialize``); validates names and types."""
+        params = {p.name for p in self.description.parameters}
+        fmu, file = self.info.model_identifier, str(self.info.path)
+        for name, value in values.items():
+            var = self.info.variables.get(name)
+            if name not in params:
+                what = f"{var.causality} of FMU '{fmu}', not a parameter" if var else f"not a parameter of FMU '{fmu}'"
+                raise ConfigError(file, name, value, f"{what}; parameters: {', '.join(sorted(params))}")
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                raise ConfigError(file, name, value, f"a number ({var.type} parameter of FMU '{fmu}')") from None
+            if var.type != "Real" and not number.is_integer():
+                raise ConfigError(file, name, value, f"an integer ({var.type} parameter of FMU '{fmu}')")
+            self._parameters[name] = value
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """Parameter values set so far (the FMU's start values apply to the others)."""
+        return dict(self._parameters)
+
+    def _make_callbacks(self):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+        messages, name = self._messages, self.name
+
+        def logger(env, instance, status, category, message):
+            # ctypes cannot read C varargs: the message is the format string; wpl-mbd FMUs pre-format it
+            text = (message or b"").decode("utf-8", "replace").replace("%%", "%")
+            messages.append(text)
+            level = logging.ERROR if status >= 3 else logging.WARNING if status >= 1 else logging.DEBUG
+            _log.log(level, "%s [%s] %s", name, (category or b"").decode("utf-8", "replace"), text)
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        return cb
+
+    def _log_text(self) -> str:
+        return "; FMU log: " + " | ".join(self._messages) if self._messages else ""
+
+    def _step_terminated(self) -> bool:
+        value = ctypes.c_int(0)
+        status = self._fn_get_bool_status(self._c, _FMI2_TERMINATED, ctypes.byref(value))
+        return status == 0 and bool(value.value)
+
+    def _load(self) -> None:
+        from fmpy.fmi2 import FMU2Slave
+
+        md = self.info.model_description
+        try:
+            self._slave = FMU2Slave(guid=md.guid, unzipDirectory=str(self.info.unzip_dir),
+                                    modelIdentifier=self.info.model_identifier, instanceName=self.instance_name)
+        except Exception as e:  # fmpy raises bare Exception / AttributeError for missing functions
+            raise ComponentError(self.name, None, f"cannot load the FMU library of '{md.modelName}': {e}") from e
+        fmi = _Fmi(self._slave, self)
+        for fname in ("fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
+                      "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2DoStep", "fmi2GetReal",
+                      "fmi2SetReal", "fmi2GetInteger", "fmi2SetInteger", "fmi2GetBoolean", "fmi2SetBoolean"):
+            setattr(self, "_fn_" + fname[4:].lower(), fmi.bind(fname))
+        self._fn_get_bool_status = self._slave._functions["fmi2GetBooleanStatus"]  # used inside the check itself
+        self._callbacks = self._make_callbacks()
+
+    # ---------------------------------------------------------------- protocol
+
+    def initialize(self, t0: float) -> None:
+        """Instantiate (or reset), setupExperiment, enterInitializationMode, set parameters, exit."""
+        if self._slave is None:
+            self._load()
+        self._time = t0
+        self._terminated = False
+        self._failed = False
+        if self._c is None:
+            md = self.info.model_description
+            resources = (self.info.unzip_dir / "resources").as_uri().encode()
+            self._c = self._fn_instantiate(self.instance_name.encode(), 1, md.guid.encode(), resources,
+                                           ctypes.byref(self._callbacks), 0, 1 if self.logging_on else 0)
+            if not self._c:
+                raise ComponentError(self.name, t0, f"fmi2Instantiate returned NULL (instance "
+                                                    f"'{self.instance_name}'){self._log_text()}")
+        else:
+            self._fn_reset(self._c)
+        c = self._c
+        self._fn_setupexperiment(c, 0, 0.0, t0, 0, 0.0)
+        self._fn_enterinitializationmode(c)
+        self._apply_parameters()
+        self._push_inputs()
+        self._fn_exitinitializationmode(c)
+
+    def _apply_parameters(self) -> None:
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        for name, value in self._parameters.items():
+            var = self.info.variables[name]
+            vr = (fmi2ValueReference * 1)(var.value_reference)
+            if var.type == "Real":
+                self._fn_setreal(self._c, vr, 1, (fmi2Real * 1)(float(value)))
+            elif var.type == "Boolean":
+                self._fn_setboolean(self._c, vr, 1, (fmi2Boolean * 1)(1 if value else 0))
+            else:
+                self._fn_setinteger(self._c, vr, 1, (fmi2Integer * 1)(int(value)))
+
+    def _push_inputs(self) -> None:
+        for t, fn in (("Real", self._fn_setreal), ("Integer", self._fn_setinteger), ("Boolean", self._fn_setboolean)):
+            sel, vr, buf = self._in[t]
+            if sel:
+                fn(self._c, vr, len(sel), buf)
+
+    def set_inputs(self, values: Mapping[str, float]) -> None:
+        """fmi2SetReal (and Integer/Boolean) of the given inputs; other inputs keep their last value.
+
+        Before ``initialize`` the values are only stored; they are set in initialisation mode.
+        """
+        buf, index = self._in["Real"][2], self._rin_index
+        try:
+            for k, v in values.items():
+                buf[index[k]] = v
+        except KeyError:
+            self._set_other_inputs(values)
+        if self._c is None:
+            return
+        if self._only_real:
+            sel, vr, _ = self._in["Real"]
+            self._fn_setreal(self._c, vr, len(sel), buf)
+        else:
+            self._push_inputs()
+
+    def _set_other_inputs(self, values: Mapping[str, float]) -> None:
+        for k, v in values.items():
+            if k in self._rin_index:
+                self._in["Real"][2][self._rin_index[k]] = v
+            elif k in self._other_in:
+                t, i = self._other_in[k]
+                self._in[t][2][i] = int(v)
+            else:
+                raise ComponentError(self.name, self._time, f"set_inputs: '{k}' is not an input of FMU "
+                                     f"'{self.info.model_identifier}'; inputs: {', '.join(self.description.input_names)}")
+
+    def get_outputs(self) -> dict[str, float]:
+        """fmi2GetReal (and Integer/Boolean) of every output."""
+        if self._c is None:
+            self._not_initialized("get_outputs")
+        sel, vr, buf = self._out["Real"]
+        self._fn_getreal(self._c, vr, len(sel), buf)
+        out = dict(zip(self._rout_names, buf))
+        if not self._only_real:
+            for t, fn in (("Integer", self._fn_getinteger), ("Boolean", self._fn_getboolean)):
+                sel, vr, buf = self._out[t]
+                if sel:
+                    fn(self._c, vr, len(sel), buf)
+                    out.update(zip(sel, map(float, buf)))
+        return out
+
+    def do_step(self, t: float, h: float) -> None:
+        """fmi2DoStep(t, h); a discarded step with fmi2Terminated set requests termination."""
+        if self._c is None:
+            self._not_initialized("do_step")
+        self._time = t
+        self._fn_dostep(self._c, t, h, 1)
+        self._time = t + h
+
+    def _not_initialized(self, method: str) -> None:
+        raise ComponentError(self.name, self._time, f"{method} before initialize (or after terminate)")
+
+    def get_variables(self, names: Iterable[str]) -> dict[str, float]:
+        """Current values of any Real/Integer/Boolean variables (e.g. locals), for inspection."""
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        if self._c is None:
+            self._not_initialized("get_variables")
+        out = {}
+        for name in names:
+            var = self.info.variables.get(name)
+            if var is None or var.type == "String":
+                raise ComponentError(self.name, self._time, f"'{name}' is not a Real/Integer/Boolean variable "
+                                                            f"of FMU '{self.info.model_identifier}'")
+            vr = (fmi2ValueReference * 1)(var.value_reference)
+            if var.type == "Real":
+                buf, fn = (fmi2Real * 1)(), self._fn_getreal
+            elif var.type == "Boolean":
+                buf, fn = (fmi2Boolean * 1)(), self._fn_getboolean
+            else:
+                buf, fn = (fmi2Integer * 1)(), self._fn_getinteger
+            fn(self._c, vr, 1, buf)
+            out[name] = float(buf[0])
+        return out
+
+    def terminate(self) -> None:
+        """fmi2Terminate (when in step mode) and fmi2FreeInstance; safe to call twice."""
+        if self._c is None:
+            return
+        c, self._c = self._c, None
+        try:
+            if not self._failed:  # in the FMI error state only fmi2FreeInstance is allowed
+                self._fn_terminate(c)
+        finally:
+            self._fn_freeinstance(c)
+            self._slave.freeLibrary()
+            self._slave = None
+
+    def terminate_requested(self) -> bool:
+        return self._terminated
+
+    @property
+    def log_messages(self) -> list[str]:
+        """The FMU's most recent log messages."""
+        return list(self._messages)
