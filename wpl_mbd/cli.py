@@ -67,6 +67,14 @@ def _simulate_system(args) -> int:
     built = load_system(args.scenario, method=args.method, iterations=args.iterations)
     name = built.spec.system.name
     out = Path(args.out or f"results/{name}")
+    if built.controller is None:  # no learning loop: just the signals
+        run = built.run()
+        out.mkdir(parents=True, exist_ok=True)
+        path = run.recorder.write_csv(out / "timeseries.csv")
+        print(f"{run.steps} steps of {built.spec.system.step_s} s; signals written to {path}")
+        if run.error:
+            print(f"error: {run.error}", file=sys.stderr)
+        return 1 if run.error else 0
     with tqdm(total=built.iterations, unit="iteration", desc=name, disable=args.no_progress) as bar:
         def tick(n: int) -> None:
             bar.update(n - bar.n)
@@ -75,6 +83,17 @@ def _simulate_system(args) -> int:
     metrics = method_metrics(built.scenario, run)
     write_system_results(name, run, metrics, built.scenario.path.geometry(), out)
     return _report({run.method: metrics}, out)
+
+
+def cmd_build_fmus(args) -> int:
+    from .fmu_build import build_fmus, model_names
+
+    unknown = [n for n in args.names if n not in model_names()]
+    if unknown:
+        raise WplError(f"unknown FMU {unknown[0]!r}: our FMUs are {', '.join(model_names())}")
+    for name, path in build_fmus(args.names or None, args.out, args.force).items():
+        print(f"{name}: {path}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -105,6 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("build-fmus", help="compile the FMUs of fmus/ into fmus/build/",
+                       description="Compile the C FMUs in fmus/ with the system C compiler into FMI 2.0 "
+                                   "co-simulation FMUs (binary + sources) in fmus/build/ (or --out).")
+    p.add_argument("names", nargs="*", help="FMUs to build (default: all)")
+    p.add_argument("--out", help="output folder (default fmus/build/)")
+    p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.set_defaults(func=cmd_build_fmus)
     return parser
 
 

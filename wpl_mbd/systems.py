@@ -101,19 +101,26 @@ def _dart(name: str, cfg, bindings: dict, file: str) -> Component:
 
 
 class BuiltSystem:
-    """A validated system ready to run, with its scenario and controller."""
+    """A validated system ready to run, with its scenario and controller (when it has them)."""
 
-    def __init__(self, spec: SystemFile, file: Path, scenario: Scenario, method: str | None = None,
+    def __init__(self, spec: SystemFile, file: Path, scenario: Scenario | None, method: str | None = None,
                  iterations: int | None = None) -> None:
         self.spec, self.file = spec, Path(file)
         self.method = method or spec.system.method
-        self.iterations = iterations or spec.system.iterations or scenario.scenario.iterations
-        self.scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(
-            update={"iterations": self.iterations})})
-        bindings = scenario_bindings(scenario)
+        self.scenario = scenario
+        self.iterations = None
+        bindings: dict = {}
+        if scenario is not None:
+            self.iterations = iterations or spec.system.iterations or scenario.scenario.iterations
+            self.scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(
+                update={"iterations": self.iterations})})
+            bindings = scenario_bindings(scenario)
         components = []
         for name, cfg in spec.components.items():
             if cfg.kind == "python":
+                if self.scenario is None:
+                    raise ConfigError(str(file), "system.scenario", None,
+                                      f"required: python component '{name}' takes its path from the scenario")
                 comp = _python(name, cfg, self.scenario, self.method, self.iterations, spec.system.step_s, str(file))
             elif cfg.kind == "fmu":
                 comp = _fmu(name, cfg, bindings, self.file.parent, str(file))
@@ -125,25 +132,32 @@ class BuiltSystem:
             components.append(comp)
         conns = [Connection(s, d, c.delayed) for c in spec.connections for s, d in c.expanded()]
         self.system = System(components, conns, file=str(file))
-        self.controller = next(c for c in components if isinstance(c, ControllerBlock))
+        self.controller = next((c for c in components if isinstance(c, ControllerBlock)), None)
+
+    def _steps(self) -> int:
+        meta = self.spec.system
+        if self.controller is None:
+            return int(round(meta.stop_time_s / meta.step_s))
+        sim = self.scenario.simulation.model_copy(update={"step_s": meta.step_s})
+        return max_steps(self.scenario.model_copy(update={"simulation": sim}))
 
     def run(self, progress=None) -> MethodRun:
-        """Run until the controller has done its iterations; keeps the record on failure."""
+        """Run until the controller has done its iterations (or to stop_time_s); keeps the record on failure."""
         c = self.controller
         master = Master(self.system, self.spec.system.step_s, record_every=self.spec.system.record_every_steps)
-        tick = (lambda m: progress(len(c.records))) if progress else None
+        tick = (lambda m: progress(len(c.records))) if (progress and c is not None) else None
         error = None
         try:
             master.initialize(0.0)
-            sim = self.scenario.simulation.model_copy(update={"step_s": self.spec.system.step_s})
-            master.run(max_steps(self.scenario.model_copy(update={"simulation": sim})), progress=tick)
+            master.run(self._steps(), progress=tick)
         except Exception as exc:  # keep the partial record; the caller reports the error
             error = f"{type(exc).__name__}: {exc}"
         finally:
             master.terminate()
-        n = c.name
-        forces = sources_of(self.system, [f"{n}.force_{a}_N" for a in AXES])
-        positions = _position_columns(self.system, n)
+        if c is None:
+            return MethodRun("none", master.recorder, [], master.steps, error)
+        forces = sources_of(self.system, [f"{c.name}.force_{a}_N" for a in AXES])
+        positions = _position_columns(self.system, c.name)
         return MethodRun(self.method, master.recorder, c.records, master.steps, error, forces, positions)
 
 
@@ -161,5 +175,7 @@ def _position_columns(system: System, controller: str) -> tuple[str, ...]:
 
 
 def load_system(path: str | Path, method: str | None = None, iterations: int | None = None) -> BuiltSystem:
+    """Validate the system file (and its scenario) and build every component; no step is run."""
     spec, scenario_path = load_system_file(path)
-    return BuiltSystem(spec, Path(path), load_scenario(scenario_path), method, iterations)
+    scenario = load_scenario(scenario_path) if scenario_path is not None else None
+    return BuiltSystem(spec, Path(path), scenario, method, iterations)

@@ -23,12 +23,15 @@ KINDS = ("python", "fmu", "dart", "hil")
 
 
 class SystemMeta(Strict):
+    """With a controller: the scenario and method it runs. Without (e.g. FMU-only): a stop time."""
+
     name: str = Field(min_length=1)
     description: str
-    scenario: str  # path of the scenario file, relative to the system file
-    method: Literal["proposed", "adam", "ilc", "none"]
     step_s: float = Field(gt=0)
+    scenario: str | None = None  # path of the scenario file, relative to the system file
+    method: Literal["proposed", "adam", "ilc", "none"] | None = None
     iterations: int | None = Field(default=None, ge=1, le=1000)
+    stop_time_s: float | None = Field(default=None, gt=0)
     record_every_steps: int = Field(default=1, ge=1)
 
 
@@ -67,12 +70,20 @@ class SystemFile(Strict):
 
     @field_validator("components")
     @classmethod
-    def _has_controller(cls, value: dict) -> dict:
+    def _one_controller(cls, value: dict) -> dict:
         controllers = [n for n, c in value.items() if c.kind == "python" and c.model == "controller"]
-        if controllers != ["controller"]:
-            raise ValueError("needs exactly one component with kind = 'python', model = 'controller', named "
-                             f"'controller'; found {controllers}")
+        if controllers and controllers != ["controller"]:
+            raise ValueError("a system has at most one component with kind = 'python', model = 'controller', "
+                             f"named 'controller'; found {controllers}")
         return value
+
+    @property
+    def has_controller(self) -> bool:
+        return "controller" in self.components
+
+    @property
+    def fmu_only(self) -> bool:
+        return all(c.kind == "fmu" for c in self.components.values())
 
 
 def is_system_file(path: str | Path) -> bool:
@@ -81,11 +92,20 @@ def is_system_file(path: str | Path) -> bool:
     return p.suffix == ".toml" and p.is_file() and "system" in read_toml(p)
 
 
-def load_system_file(path: str | Path) -> tuple[SystemFile, Path]:
-    """The validated system file and the resolved path of its scenario."""
+def load_system_file(path: str | Path) -> tuple[SystemFile, Path | None]:
+    """The validated system file and the resolved path of its scenario (None without one)."""
     path = Path(path)
     spec = validate(SystemFile, read_toml(path), str(path))
-    scenario = (path.parent / spec.system.scenario).resolve()
+    meta = spec.system
+    if spec.has_controller:
+        for key in ("scenario", "method"):
+            if getattr(meta, key) is None:
+                raise ConfigError(str(path), f"system.{key}", None, "required: the system has a controller")
+    elif meta.stop_time_s is None:
+        raise ConfigError(str(path), "system.stop_time_s", None, "required: the system has no controller to end the run")
+    if meta.scenario is None:
+        return spec, None
+    scenario = (path.parent / meta.scenario).resolve()
     if not scenario.is_file():
-        raise ConfigError(str(path), "system.scenario", spec.system.scenario, f"no such scenario file ({scenario})")
+        raise ConfigError(str(path), "system.scenario", meta.scenario, f"no such scenario file ({scenario})")
     return spec, scenario

@@ -1,0 +1,341 @@
+"""The Sawyer arm simulated in DART at 1 kHz under Cartesian impedance control (Eq. 1-3).
+
+Control law, computed every ``control_period_s`` from the current state and the latest
+inputs (held over the communication step). Hand task: position ``p`` and orientation of
+``right_hand`` with ``J = [J_v; J_w]`` (6x7), ``Lambda6 = (J M^-1 J^T)^-1``, and
+``Lambda = (J_v M^-1 J_v^T)^-1`` the operational-space mass matrix of the position (H_e of
+Eq. 2-3)::
+
+    a_p   = a_r + Lambda^-1 (-K_v e' - K_p e)          e = p - p_r, e' = v - v_r   (Eq. 3)
+    a_o   = w_o^2 e_R - 2 zeta_o w_o omega             e_R: rotation to the start orientation
+    tau_0 = M (w_n^2 (q_0 - q) - 2 zeta_n w_n dq)       posture q_0 = start IK pose
+    tau   = J^T Lambda6 ([a_p; a_o] - dJ dq - J M^-1 tau_0) + tau_0    (tau_0 in the dynamically
+            + c(q, dq) + g(q)                                           consistent null space)
+            - J_v^T F_h,meas                                            "tracking" mode only
+    tau   clipped to the URDF effort limits (80, 80, 40, 40, 9, 9, 9) N m
+
+The start orientation (hand pointing straight down) is held, so the wrist does not drift;
+the one redundant DOF (elbow) follows the posture task. ``a_r`` is the optional
+``ref_acc_*`` input (0 unless connected); ``u = J^T F`` is Eq. 1's ``F = J^-T u``.
+
+With the human force ``F_h`` applied at the hand, the closed loop of the position is
+``Lambda e'' + K_v e' + K_p e = F_h - F_h,meas`` (Eq. 3 when the sensor reads ``F_h``):
+"tracking" cancels the measured force, "compliant" (no cancellation) lets the human move
+the arm against ``K_p`` (``K_p = 0``: pure damping, the paper's impedance baseline).
+z gains are stiff in both modes, so the hand stays in the plane ``z = z_r``.
+
+Frames: task positions are mapped to the robot base frame by ``base = task + origin``; the
+axes are parallel, so velocities and forces are the same in both frames.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Mapping
+
+import dartpy as dart
+import numpy as np
+
+from ..errors import ComponentError, ConfigError
+from .protocol import Component, ComponentDescription, Port
+from .sawyer_model import DEFAULT_URDF, JOINT_NAMES, IKError, SawyerModel, load_skeleton
+
+#: Nominal diagonal of Lambda (kg) for the default (critical) damping: along the paper paths
+#: Lambda_xx, Lambda_yy lie in 0.4-1.8 kg and Lambda_zz in 2.8-6.6 kg.
+NOMINAL_TASK_MASS_XY_KG, NOMINAL_TASK_MASS_Z_KG = 1.0, 4.0
+#: Lower bound of Lambda's diagonal (kg) used for the gain limits of the explicit 1 kHz law.
+MIN_TASK_MASS_KG = 0.3
+#: Default task origin in the base frame (m); see ``DartSawyer``.
+TASK_ORIGIN_M = (0.10, 0.0, 0.10)
+
+_AXES = ("x", "y", "z")
+_INPUTS = (
+    *(Port(f"ref_pos_{a}_m", "m", f"reference hand position {a}, task frame") for a in _AXES),
+    *(Port(f"ref_vel_{a}_m_per_s", "m/s", f"reference hand velocity {a}", 0.0) for a in _AXES),
+    *(Port(f"ref_acc_{a}_m_per_s2", "m/s2", f"reference hand acceleration {a}", 0.0) for a in _AXES),
+    *(Port(f"ext_force_{a}_N", "N", f"external (human) force on the hand {a}", 0.0) for a in _AXES),
+    *(Port(f"meas_force_{a}_N", "N", f"force sensor reading {a}, cancelled in tracking mode", 0.0)
+      for a in _AXES),
+)
+_OUTPUTS = (
+    *(Port(f"pos_{a}_m", "m", f"hand position {a}, task frame") for a in _AXES),
+    *(Port(f"vel_{a}_m_per_s", "m/s", f"hand velocity {a}") for a in _AXES),
+    *(Port(f"q_{j}_rad", "rad", f"joint {j} angle") for j in JOINT_NAMES),
+)
+
+
+def orientation_error(rot_desired: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Rotation vector (sin(angle) * axis, base frame) that turns ``rot`` toward ``rot_desired``."""
+    skew = rot_desired @ rot.T
+    return 0.5 * np.array([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]])
+
+
+def _critical(stiffness: float, mass: float) -> float:
+    return round(2.0 * math.sqrt(stiffness * mass), 1)
+
+
+# name: (unit, default, low, high, description); low/high None = string parameter
+_PARAMETERS: dict[str, tuple] = {
+    "urdf_path": ("1", str(DEFAULT_URDF), None, None, "robot URDF (7 DOFs right_j0..6, body right_hand)"),
+    "mode": ("1", "tracking", None, None, '"tracking" (Eq. 3, cancels F_h,meas) or "compliant"'),
+    "stiffness_xy_N_per_m": ("N/m", 2000.0, 0.0, 1e5, "K_p in x and y"),
+    "damping_xy_N_s_per_m": ("N.s/m", _critical(2000.0, NOMINAL_TASK_MASS_XY_KG), 0.0, 1e4, "K_v in x and y"),
+    "stiffness_z_N_per_m": ("N/m", 5000.0, 1.0, 1e5, "K_p in z (plane constraint)"),
+    "damping_z_N_s_per_m": ("N.s/m", _critical(5000.0, NOMINAL_TASK_MASS_Z_KG), 0.0, 1e4, "K_v in z"),
+    "orientation_natural_freq_Hz": ("Hz", 5.0, 0.1, 100.0, "hand orientation task natural frequency"),
+    "orientation_damping_ratio": ("1", 1.0, 0.0, 10.0, "hand orientation task damping ratio"),
+    "posture_natural_freq_Hz": ("Hz", 1.0, 0.0, 100.0, "null-space posture task natural frequency"),
+    "posture_damping_ratio": ("1", 1.0, 0.0, 10.0, "null-space posture task damping ratio"),
+    "task_origin_x_m": ("m", TASK_ORIGIN_M[0], -1.5, 1.5, "task frame origin x in the base frame"),
+    "task_origin_y_m": ("m", TASK_ORIGIN_M[1], -1.5, 1.5, "task frame origin y in the base frame"),
+    "task_origin_z_m": ("m", TASK_ORIGIN_M[2], -1.0, 1.5, "task frame origin z (plane height)"),
+    "start_x_m": ("m", 0.0, -1.5, 1.5, "initial hand position x, task frame"),
+    "start_y_m": ("m", 0.5, -1.5, 1.5, "initial hand position y, task frame"),
+    "start_z_m": ("m", 0.0, -1.5, 1.5, "initial hand position z, task frame"),
+    "control_period_s": ("s", 0.001, 1e-4, 0.01, "DART and control step"),
+}
+
+MODES = ("tracking", "compliant")
+
+
+class DartSawyer(Component):
+    """Sawyer in DART with the Cartesian impedance law of Eq. 1-3 (see the module docstring).
+
+    ``DartSawyer(name, **parameters)``; parameters, units and defaults are in
+    ``DartSawyer.description.parameters``.
+
+    Default task origin (0.10, 0.0, 0.10) m (base = task + origin): it was chosen by running
+    this controller in tracking mode along both paper paths, each also shifted by +-5 cm in
+    y, at 0.1 m/s (experiment: x in [0, 0.56], y in [0.32, 0.68]; simulation: x in
+    [-0.7, -0.1], y in [0.24, 0.64]; z = 0). Over a grid of origins this one balances the
+    figures: every joint stays >= 0.68 rad inside its limits, torques <= 70 % of the effort
+    limits, smallest singular value of J_v >= 0.22 m/rad, tracking error < 0.5 mm. The
+    hand then works 0.44-0.83 m from the ``right_j0`` axis, 0.1 m above the base mount.
+
+    Queries: ``mass_matrix``, ``gravity``, ``coriolis``, ``linear_jacobian``,
+    ``task_mass_matrix``, ``hand_position`` (at a given ``q``, or the current state), ``q``,
+    ``dq``, ``model`` (:class:`SawyerModel`, with IK). Monitoring: ``last_torque`` (the clipped
+    torque of the last control step), ``max_abs_torque``, ``saturated_steps``.
+    """
+
+    description = ComponentDescription(
+        kind="dart_sawyer",
+        inputs=_INPUTS,
+        outputs=_OUTPUTS,
+        parameters=tuple(Port(k, v[0], v[4], v[1]) for k, v in _PARAMETERS.items()),
+        feedthrough=frozenset(),
+        description="Sawyer 7-DOF arm in DART, Cartesian impedance control (paper Eq. 1-3)",
+    )
+
+    def __init__(self, name: str, **parameters) -> None:
+        super().__init__(name)
+        self.parameters = self._validate(parameters)
+        p = self.parameters
+        self.mode = p["mode"]
+        self.period = p["control_period_s"]
+        self.origin = np.array([p[f"task_origin_{a}_m"] for a in _AXES])
+        self.kp = np.array([p["stiffness_xy_N_per_m"]] * 2 + [p["stiffness_z_N_per_m"]])
+        self.kv = np.array([p["damping_xy_N_s_per_m"]] * 2 + [p["damping_z_N_s_per_m"]])
+        w_o = 2 * math.pi * p["orientation_natural_freq_Hz"]
+        self.ko = (w_o**2, 2 * p["orientation_damping_ratio"] * w_o)
+        w_n = 2 * math.pi * p["posture_natural_freq_Hz"]
+        self.kn = (w_n**2, 2 * p["posture_damping_ratio"] * w_n)
+
+        #: Query model on a skeleton of its own: M(q), g(q), c(q, dq), J(q), FK, IK.
+        self.model = SawyerModel(p["urdf_path"])
+        start = np.array([p[f"start_{a}_m"] for a in _AXES])
+        try:
+            self.q_start = self.model.solve_ik(start + self.origin, margin_rad=0.05)
+        except IKError as exc:
+            raise ConfigError(f"component '{name}'", "start_x_m, start_y_m, start_z_m",
+                              start.tolist(), f"not reachable with task origin "
+                              f"{self.origin.tolist()} m: {exc}") from None
+        self.rot_start = self.model.hand_rotation(self.q_start)  # pointing down, held
+        self.effort_limits = self.model.effort_limits.copy()
+        self._inputs = {port.name: port.start for port in _INPUTS}
+        self._world = None
+
+    # -- parameters ----------------------------------------------------------------------
+    def _validate(self, given: Mapping[str, object]) -> dict:
+        where = f"component '{self.name}'"
+        for key in given:
+            if key not in _PARAMETERS:
+                raise ConfigError(where, key, given[key], f"unknown parameter; allowed: {', '.join(_PARAMETERS)}")
+        values = {}
+        for key, (unit, default, low, high, _) in _PARAMETERS.items():
+            value = given.get(key, default)
+            if key == "mode":
+                if value not in MODES:
+                    raise ConfigError(where, key, value, f"must be one of {', '.join(MODES)}")
+            elif key == "urdf_path":
+                if not isinstance(value, (str, Path)) or not Path(value).is_file():
+                    raise ConfigError(where, key, value, "must be the path of an existing URDF file")
+                try:
+                    load_skeleton(value)
+                except ValueError as exc:
+                    raise ConfigError(where, key, value, str(exc)) from None
+            else:
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+                if not ok or not math.isfinite(value) or not low <= value <= high:
+                    raise ConfigError(where, key, value, f"must be a number in [{low:g}, {high:g}] {unit}")
+                value = float(value)
+            values[key] = value
+        self._check_stability(values, where)
+        return values
+
+    @staticmethod
+    def _check_stability(v: dict, where: str) -> None:
+        """Gain limits of the explicit law at period h: w_n h <= 0.5 and 2 zeta w_n h <= 1."""
+        h = v["control_period_s"]
+        limits = {  # name: (largest allowed value, unit)
+            "stiffness_xy_N_per_m": ((0.5 / h) ** 2 * MIN_TASK_MASS_KG, "N/m"),
+            "stiffness_z_N_per_m": ((0.5 / h) ** 2 * MIN_TASK_MASS_KG, "N/m"),
+            "damping_xy_N_s_per_m": (MIN_TASK_MASS_KG / h, "N.s/m"),
+            "damping_z_N_s_per_m": (MIN_TASK_MASS_KG / h, "N.s/m"),
+            "orientation_natural_freq_Hz": (0.5 / h / (2 * math.pi), "Hz"),
+            "posture_natural_freq_Hz": (0.5 / h / (2 * math.pi), "Hz"),
+        }
+        for task in ("orientation", "posture"):
+            w_h = 2 * math.pi * v[f"{task}_natural_freq_Hz"] * h
+            if w_h > 0:
+                limits[f"{task}_damping_ratio"] = (1.0 / (2 * w_h), "")
+        for key, (high, unit) in limits.items():
+            if v[key] > high:
+                why = f", Lambda >= {MIN_TASK_MASS_KG} kg" if unit.startswith("N") else ""
+                raise ConfigError(where, key, v[key], f"must be <= {high:.4g}{' ' + unit if unit else ''} with "
+                                  f"control_period_s = {h:g} s (stability of the explicit control law{why})")
+
+    # -- FMI-like protocol ---------------------------------------------------------------
+    def initialize(self, t0: float) -> None:
+        """New DART world with the arm at rest at the start pose (IK of ``start_*``)."""
+        self._world = dart.simulation.World()
+        self._world.setTimeStep(self.period)
+        self._world.setGravity(np.array([0.0, 0.0, -9.81]))
+        skel = load_skeleton(self.parameters["urdf_path"])
+        skel.setPositions(self.q_start)
+        skel.setVelocities(np.zeros(7))
+        self._world.addSkeleton(skel)
+        self.sim = SawyerModel(skeleton=skel)  # current-state queries on the simulated arm
+        self._skel, self._hand = skel, skel.getBodyNode("right_hand")
+        self._frame = dart.dynamics.Frame.World()
+        self.t = t0
+        self.last_torque = np.array(self.model.gravity(self.q_start))
+        self.max_abs_torque = np.zeros(7)
+        self.saturated_steps = 0
+
+    def set_inputs(self, values: Mapping[str, float]) -> None:
+        for key, value in values.items():
+            if key not in self._inputs:
+                raise ComponentError(self.name, None, f"unknown input '{key}'; inputs: {', '.join(self._inputs)}")
+            self._inputs[key] = float(value)
+
+    def get_outputs(self) -> dict[str, float]:
+        self._require_initialized()
+        pos = self.sim.hand_position() - self.origin
+        vel = np.array(self._hand.getLinearVelocity(self._frame, self._frame))
+        out = {f"pos_{a}_m": float(pos[i]) for i, a in enumerate(_AXES)}
+        out.update({f"vel_{a}_m_per_s": float(vel[i]) for i, a in enumerate(_AXES)})
+        out.update({f"q_{j}_rad": float(v) for j, v in zip(JOINT_NAMES, self._skel.getPositions())})
+        return out
+
+    def do_step(self, t: float, h: float) -> None:
+        """Run ``round(h / control_period_s)`` DART steps; ``h`` must be a multiple of the period."""
+        self._require_initialized()
+        n = round(h / self.period)
+        if n < 1 or abs(n * self.period - h) > 1e-9 * max(1.0, h):
+            raise ComponentError(self.name, t, f"communication step h = {h!r} s is not a positive "
+                                 f"multiple of control_period_s = {self.period!r} s")
+        missing = [k for k, v in self._inputs.items() if v is None]
+        if missing:
+            raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
+        u = self._inputs
+        ref = np.array([u[f"ref_pos_{a}_m"] for a in _AXES]) + self.origin
+        ref_vel = np.array([u[f"ref_vel_{a}_m_per_s"] for a in _AXES])
+        ref_acc = np.array([u[f"ref_acc_{a}_m_per_s2"] for a in _AXES])
+        f_ext = np.array([u[f"ext_force_{a}_N"] for a in _AXES])
+        f_meas = np.array([u[f"meas_force_{a}_N"] for a in _AXES])
+        for _ in range(n):
+            tau_law = self.control_torque(ref, ref_vel, ref_acc, f_meas)
+            tau = np.clip(tau_law, -self.effort_limits, self.effort_limits)
+            self.saturated_steps += bool(np.any(tau != tau_law))
+            self._skel.setForces(tau)
+            self._hand.setExtForce(f_ext, np.zeros(3), False, True)  # world-frame force at the hand origin
+            self._world.step()
+            self.last_torque = tau
+            self.max_abs_torque = np.maximum(self.max_abs_torque, np.abs(tau))
+        self.t = t + h
+        if not np.all(np.isfinite(self._skel.getPositions())):
+            raise ComponentError(self.name, self.t, "DART state is not finite (simulation diverged)")
+
+    def terminate(self) -> None:
+        self._world = None
+
+    # -- control law (module docstring, Eq. 3) -------------------------------------------
+    def control_torque(self, ref, ref_vel, ref_acc, f_meas) -> np.ndarray:
+        """Unclipped joint torques of the impedance law at the current state (base frame)."""
+        s, hand = self._skel, self._hand
+        q, dq = s.getPositions(), s.getVelocities()
+        m, m_inv = s.getMassMatrix(), s.getInvMassMatrix()
+        jac_dart = hand.getWorldJacobian(np.zeros(3))  # rows: angular (3), linear (3)
+        jac = np.vstack((jac_dart[3:], jac_dart[:3]))  # rows: linear, angular
+        bias = hand.getJacobianClassicDeriv(self._frame) @ dq
+        bias = np.concatenate((bias[3:], bias[:3]))  # dJ dq, linear then angular
+        jv = jac[:3]
+        pose = hand.getWorldTransform()
+        e = pose.translation() - ref
+        de = jv @ dq - ref_vel
+        a_pos = ref_acc + jv @ m_inv @ jv.T @ (-self.kv * de - self.kp * e)  # Lambda^-1 (...)
+        a_rot = self.ko[0] * orientation_error(self.rot_start, pose.rotation()) - self.ko[1] * (jac[3:] @ dq)
+        tau0 = m @ (self.kn[0] * (self.q_start - q) - self.kn[1] * dq)
+        a6 = np.concatenate((a_pos, a_rot)) - bias - jac @ m_inv @ tau0
+        lam6 = np.linalg.inv(jac @ m_inv @ jac.T)
+        tau = jac.T @ (lam6 @ a6) + tau0 + s.getCoriolisAndGravityForces()
+        if self.mode == "tracking":
+            tau -= jv.T @ f_meas
+        return tau
+
+    # -- queries (thin wrappers over the dartpy skeleton API) ----------------------------
+    def _query(self, q):
+        if q is None:
+            self._require_initialized()
+            return self.sim
+        return self.model
+
+    def mass_matrix(self, q=None) -> np.ndarray:
+        """M(q); ``q=None``: the simulated arm's current state."""
+        return self._query(q).mass_matrix(q)
+
+    def gravity(self, q=None) -> np.ndarray:
+        """g(q), N m."""
+        return self._query(q).gravity(q)
+
+    def coriolis(self, q=None, dq=None) -> np.ndarray:
+        """c(q, dq) = C(q, dq) dq, N m (``q=None``: the current state; ``dq`` defaults to 0)."""
+        if q is None:
+            return self._query(None).coriolis()
+        return self.model.coriolis(q, np.zeros(7) if dq is None else dq)
+
+    def linear_jacobian(self, q=None) -> np.ndarray:
+        """J_v(q) of ``right_hand``, 3x7, base frame."""
+        return self._query(q).linear_jacobian(q)
+
+    def task_mass_matrix(self, q=None) -> np.ndarray:
+        """Lambda(q) = (J_v M^-1 J_v^T)^-1 of the hand position (H_e of Eq. 2-3), kg."""
+        return self._query(q).task_mass_matrix(q)
+
+    def hand_position(self, q=None) -> np.ndarray:
+        """``right_hand`` origin in the base frame, m (task frame: subtract ``origin``)."""
+        return self._query(q).hand_position(q)
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.array(self._skel.getPositions())
+
+    @property
+    def dq(self) -> np.ndarray:
+        return np.array(self._skel.getVelocities())
+
+    def _require_initialized(self) -> None:
+        if self._world is None:
+            raise ComponentError(self.name, None, "not initialized (call initialize(t0) first)")
