@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from ..errors import ConfigError
 from ..geometry import SinusoidPath
@@ -71,6 +71,14 @@ class LearningCfg(Strict):
     threshold_N: float = Field(ge=0)  # f_tau
     replan_radius_m: float = Field(gt=0)  # R
     max_replans_per_segment: int = Field(ge=1)
+    axes: tuple[Literal["x", "y", "z"], ...] = Field(min_length=1, max_length=3)
+
+    @field_validator("axes")
+    @classmethod
+    def _distinct(cls, value):
+        if len(set(value)) != len(value):
+            raise ValueError(f"axes {list(value)} must not repeat an axis")
+        return value
 
 
 class AdamCfg(Strict):
@@ -135,6 +143,7 @@ class Scenario(Strict):
             ilc_force_sample=self.ilc.force_sample,
             spatial_ilc_learning_rate_m_per_N=self.spatial_ilc.learning_rate_m_per_N,
             spatial_ilc_spacing_m=self.spatial_ilc.spacing_m,
+            axes=tuple(self.learning.axes),
         )
 
     def initial_waypoints(self):

@@ -13,6 +13,7 @@ from .ilc import ilc_update
 from .replanning import FORCE_SAMPLES, Decision, WaypointWalker
 
 METHOD_NAMES = ("proposed", "adam", "ilc", "none")
+AXES = ("x", "y", "z")
 
 
 @dataclass(frozen=True)
@@ -27,8 +28,11 @@ class LearningParams:
     ilc_force_sample: str = "arrival"
     spatial_ilc_learning_rate_m_per_N: float = 0.015
     spatial_ilc_spacing_m: float = 0.002
+    axes: tuple[str, ...] = ("x", "y", "z")  # axes the learner sees forces on and moves waypoints along
 
     def __post_init__(self) -> None:
+        if not self.axes or any(a not in AXES for a in self.axes) or len(set(self.axes)) != len(self.axes):
+            raise LearningError(f"axes = {self.axes!r}: must be distinct axes out of {AXES}")
         if not self.threshold_N >= 0:
             raise LearningError(f"threshold_N = {self.threshold_N!r}: must be >= 0")
         if self.ilc_force_sample not in FORCE_SAMPLES:
@@ -63,6 +67,7 @@ class WaypointMethod:
         self.adam = AdamWaypointOptimiser(params.adam, self.waypoints.shape[1]) if self.uses_adam else None
         self.iteration = 0
         self.walker: WaypointWalker | None = None
+        self._mask = np.array([1.0 if a in params.axes else 0.0 for a in AXES[: self.waypoints.shape[1]]])
 
     def _initial(self, waypoints: np.ndarray) -> np.ndarray:
         return waypoints
@@ -78,10 +83,11 @@ class WaypointMethod:
         return self.waypoints.copy()
 
     def start(self, force: np.ndarray) -> Decision:
-        return self.walker.start(force)
+        return self.walker.start(self._mask * force)
 
     def observe(self, position: np.ndarray, force: np.ndarray, reached: bool) -> Decision:
-        return self.walker.observe(position, force, reached)
+        """Path point p_n with measured force F_h (only the learned axes are seen)."""
+        return self.walker.observe(position, self._mask * force, reached)
 
     def end_iteration(self) -> IterationSummary:
         """Close iteration t and compute W_{t+1}."""
