@@ -96,6 +96,19 @@ def cmd_build_fmus(args) -> int:
     return 0
 
 
+def cmd_export_ssp(args) -> int:
+    from .cosim.ssp import export_ssp
+    from .systems import load_system
+
+    built = load_system(args.system)
+    out = Path(args.out or f"results/{built.spec.system.name}.ssp")
+    path = export_ssp(built, out)
+    print(f"SSP 1.0 written to {path}; run it with fmpy: "
+          "simulate_ssp(path, parameter_set=ssp_parameter_set(path), **ssp_experiment(path)) "
+          "(wpl_mbd.cosim.ssp)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wpl-mbd",
@@ -132,6 +145,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default fmus/build/)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=cmd_build_fmus)
+
+    p = sub.add_parser("export-ssp", help="write an FMU-only system file as SSP 1.0",
+                       description="Write a system whose components are all FMUs as an SSP 1.0 file "
+                                   "(SystemStructure.ssd + resources/*.fmu) that other FMI/SSP tools and "
+                                   "fmpy.ssp.simulate_ssp can run.")
+    p.add_argument("system", help="system file, e.g. models/systems/human-sensor-fmu.toml")
+    p.add_argument("--out", help="output .ssp file (default results/<system>.ssp)")
+    p.set_defaults(func=cmd_export_ssp)
     return parser
 
 

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from .components.controller import ControllerBlock, IterationRecord
+from .components.force_noise import ForceNoise
 from .components.ideal_robot import IdealRobot
 from .components.spring_human import SpringHuman
 from .config.scenario import Scenario
@@ -16,9 +17,15 @@ from .learning import make_method
 AXES = ("x", "y", "z")
 
 
-def build_system(scenario: Scenario, method_name: str) -> tuple[System, ControllerBlock]:
-    """Controller block + ideal robot + spring human (Eq. 3 with e = 0, Eq. 4)."""
-    method = make_method(method_name, scenario.initial_waypoints(), scenario.learning_params())
+def build_system(scenario: Scenario, method_name: str, force_noise_sigma_N: float = 0.0,
+                 initial_waypoints=None) -> tuple[System, ControllerBlock]:
+    """Controller block + ideal robot + spring human (Eq. 3 with e = 0, Eq. 4).
+
+    ``force_noise_sigma_N`` > 0 puts a seeded Gaussian force noise (seed: scenario.seed) between
+    the human and the controller; ``initial_waypoints`` replaces the scenario's W_0.
+    """
+    w0 = scenario.initial_waypoints() if initial_waypoints is None else initial_waypoints
+    method = make_method(method_name, w0, scenario.learning_params())
     p = scenario.planner
     controller = ControllerBlock(method, scenario.scenario.iterations, p.speed_m_per_s, p.path_point_spacing_m,
                                  p.return_speed_m_per_s, scenario.simulation.step_s,
@@ -28,9 +35,15 @@ def build_system(scenario: Scenario, method_name: str) -> tuple[System, Controll
     conns = [Connection(f"controller.ref_pos_{a}_m", f"robot.ref_pos_{a}_m") for a in AXES]
     conns += [Connection(f"controller.ref_vel_{a}_m_per_s", f"robot.ref_vel_{a}_m_per_s") for a in AXES]
     conns += [Connection(f"robot.pos_{a}_m", f"human.pos_{a}_m") for a in AXES]
-    conns += [Connection(f"human.force_{a}_N", f"controller.force_{a}_N") for a in AXES]
     conns += [Connection(f"robot.pos_{a}_m", f"controller.pos_{a}_m") for a in AXES]
-    return System([controller, robot, human], conns), controller
+    components = [controller, robot, human]
+    if force_noise_sigma_N > 0:
+        components.append(ForceNoise(force_noise_sigma_N, scenario.scenario.seed, "sensor"))
+        conns += [Connection(f"human.force_{a}_N", f"sensor.force_{a}_N") for a in AXES]
+        conns += [Connection(f"sensor.measured_force_{a}_N", f"controller.force_{a}_N") for a in AXES]
+    else:
+        conns += [Connection(f"human.force_{a}_N", f"controller.force_{a}_N") for a in AXES]
+    return System(components, conns), controller
 
 
 @dataclass
@@ -59,12 +72,12 @@ def max_steps(scenario: Scenario) -> int:
     return int(math.ceil(scenario.scenario.iterations * per_iter)) + 10
 
 
-def run_method(scenario: Scenario, method_name: str, progress=None) -> MethodRun:
+def run_method(scenario: Scenario, method_name: str, progress=None, **build) -> MethodRun:
     """Run ``method_name`` on ``scenario``; errors are caught and kept with what was recorded.
 
     ``progress(n)`` is called after every step with the number of finished iterations.
     """
-    system, controller = build_system(scenario, method_name)
+    system, controller = build_system(scenario, method_name, **build)
     tick = (lambda master: progress(len(controller.records))) if progress else None
     master = Master(system, scenario.simulation.step_s)
     master.initialize(0.0)

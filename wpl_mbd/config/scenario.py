@@ -117,6 +117,30 @@ class ConvergenceCfg(Strict):
     path_error_tolerance_m: float = Field(gt=0)
 
 
+class AnalysisCfg(Strict):
+    """Inputs of the formal analysis that the simulation does not need (engineering values)."""
+
+    stiffness_interval_N_per_m: tuple[float, float] | None = None  # uncertain K_h: [lo, hi]
+    mode: Literal["tracking", "compliant"]
+    robot_mass_kg: float = Field(gt=0)  # H_e, per axis
+    tracking_stiffness_N_per_m: float = Field(ge=0)
+    tracking_damping_N_s_per_m: float = Field(gt=0)
+    compliant_stiffness_N_per_m: float = Field(ge=0)
+    compliant_damping_N_s_per_m: float = Field(gt=0)
+    human_mass_kg: float = Field(gt=0)
+    human_damping_N_s_per_m: float = Field(ge=0)
+    sensor_sigma_N: float = Field(ge=0)
+    sensor_rate_Hz: float = Field(gt=0)
+    sensor_delay_s: float = Field(ge=0)
+
+    @field_validator("stiffness_interval_N_per_m")
+    @classmethod
+    def _interval(cls, value):
+        if value is not None and not 0 < value[0] <= value[1]:
+            raise ValueError(f"must be [lo, hi] with 0 < lo <= hi, got {list(value)}")
+        return value
+
+
 class Scenario(Strict):
     scenario: ScenarioMeta
     path: PathCfg
@@ -130,6 +154,7 @@ class Scenario(Strict):
     human: HumanCfg
     robot: RobotCfg
     convergence: ConvergenceCfg
+    analysis: AnalysisCfg
 
     def learning_params(self) -> LearningParams:
         a = self.adam
