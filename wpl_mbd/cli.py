@@ -20,6 +20,21 @@ def _scenario(args):
     return scenario
 
 
+def warn_if_divergent(scenario, method: str, stiffness_N_per_m: float | None = None) -> bool:
+    """Print a loud warning before a run whose ILC the analysis shows does not converge."""
+    if method not in ("proposed", "ilc"):
+        return False
+    from .analysis.report import check_convergence
+
+    lam = scenario.ilc.learning_rate_m_per_N if method == "proposed" else scenario.spatial_ilc.learning_rate_m_per_N
+    k = stiffness_N_per_m or scenario.human.stiffness_N_per_m
+    converges, _, message = check_convergence(lam, k)
+    if not converges:
+        bar = "!" * 78
+        print(f"{bar}\nWARNING ({method}): {message}\n{bar}", file=sys.stderr)
+    return not converges
+
+
 def _report(metrics: dict, out: Path) -> int:
     failed = {m: v["error"] for m, v in metrics.items() if v.get("error")}
     for name, m in metrics.items():
@@ -39,6 +54,8 @@ def cmd_reproduce(args) -> int:
 
     scenario = _scenario(args)
     out = Path(args.out or f"results/{scenario.scenario.name}")
+    for method in METHOD_NAMES:
+        warn_if_divergent(scenario, method)
     metrics, _ = reproduce(scenario, out, progress=not args.no_progress)
     return _report(metrics, out)
 
@@ -53,6 +70,7 @@ def cmd_simulate(args) -> int:
         raise WplError("--method is required for a scenario file (a system file names its method)")
     scenario = _scenario(args)
     out = Path(args.out or f"results/{scenario.scenario.name}-{args.method}")
+    warn_if_divergent(scenario, args.method)
     metrics, _ = reproduce(scenario, out, methods=(args.method,), progress=not args.no_progress)
     return _report(metrics, out)
 
@@ -75,6 +93,9 @@ def _simulate_system(args) -> int:
         if run.error:
             print(f"error: {run.error}", file=sys.stderr)
         return 1 if run.error else 0
+    human = built.spec.components.get("human")
+    k = human.parameters.get("stiffness_N_per_m") if human is not None else None
+    warn_if_divergent(built.scenario, built.method, float(k) if isinstance(k, (int, float)) else None)
     with tqdm(total=built.iterations, unit="iteration", desc=name, disable=args.no_progress) as bar:
         def tick(n: int) -> None:
             bar.update(n - bar.n)
@@ -106,6 +127,44 @@ def cmd_export_ssp(args) -> int:
     print(f"SSP 1.0 written to {path}; run it with fmpy: "
           "simulate_ssp(path, parameter_set=ssp_parameter_set(path), **ssp_experiment(path)) "
           "(wpl_mbd.cosim.ssp)")
+    return 0
+
+
+def _analysis_out(args, scenario) -> Path:
+    from .config.scenario import models_dir
+
+    return Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / scenario.scenario.name
+
+
+def cmd_analyze(args) -> int:
+    from .analysis.from_scenario import analysis_params
+    from .analysis.report import analyze, check_convergence
+
+    scenario = _scenario(args)
+    out = _analysis_out(args, scenario)
+    result = analyze(analysis_params(scenario), out)
+    converges, _, message = check_convergence(scenario.ilc.learning_rate_m_per_N, scenario.human.stiffness_N_per_m)
+    print(("" if converges else "WARNING: ") + message, file=sys.stdout if converges else sys.stderr)
+    print(f"lambda K_h = {result['lambda_Kh']}, contraction per iteration = {result['contraction_per_iteration']:.6g}, "
+          f"lambda range = {result['lambda_range']}, gain margin = {result['gain_margin_dB']} dB, phase margin = "
+          f"{result['phase_margin_deg']} deg, delay margin = {result['delay_margin_s']} s ({result['mode']} mode)")
+    if "robust" in result:
+        r = result["robust"]
+        print(f"robust for K_h in [{r.get('mu_lo')}, {r.get('mu_hi')}] N/m: lambda range {r['lambda_range']}, "
+              f"worst-case contraction {r['worst_case_contraction']:.6g}")
+    print(f"report written to {out / 'report.md'}")
+    return 0 if converges else 1
+
+
+def cmd_crosscheck(args) -> int:
+    from .analysis.crosscheck import crosscheck, write_crosscheck
+
+    scenario = _scenario(args)
+    out = _analysis_out(args, scenario)
+    result = crosscheck(scenario)
+    path = write_crosscheck(scenario.scenario.name, result, out)
+    print(path.read_text())
+    print(f"written to {path}")
     return 0
 
 
@@ -153,6 +212,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("system", help="system file, e.g. models/systems/human-sensor-fmu.toml")
     p.add_argument("--out", help="output .ssp file (default results/<system>.ssp)")
     p.set_defaults(func=cmd_export_ssp)
+
+    p = sub.add_parser("analyze", help="formal analysis of a scenario's ILC and interaction loop",
+                       description="CasADi checks of the ILC error dynamics (Eq. 13-17), convergence region and "
+                                   "rates (robust range for the [analysis] stiffness interval), dead zone and noise "
+                                   "floor, python-control margins of the interaction loop in both robot modes. "
+                                   "Writes report.md, analysis.json and PNG figures. Exit status 1 if the ILC "
+                                   "does not converge.")
+    p.add_argument("scenario", help="scenario name or file, e.g. models/paper-experiment.toml")
+    p.add_argument("--out", help="output folder (default analysis/reports/<scenario>/)")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("crosscheck", help="analysis predictions beside co-simulated ILC runs",
+                       description="Run the ILC-only method on the spring human and compare the predicted "
+                                   "contraction, the divergence just outside the convergence region and the "
+                                   "noise floor with the co-simulated ones; writes crosscheck.md and "
+                                   "crosscheck.json.")
+    p.add_argument("scenario", help="scenario name or file, e.g. paper-sim")
+    p.add_argument("--out", help="output folder (default analysis/reports/<scenario>/)")
+    p.set_defaults(func=cmd_crosscheck)
     return parser
 
 
