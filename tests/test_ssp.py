@@ -104,10 +104,10 @@ def test_human_sensor_in_fmpy_equals_our_master_shifted_by_one_row(human_sensor)
     built, path = human_sensor
     assert index_relation_holds(built) and feedthrough_outputs(built) == []
     ours = built.run()
-    assert ours.error is None and len(ours.recorder) == 10000
+    assert ours.error is None and len(ours.recorder) == 10001  # t = 0 .. 10 s
     theirs = run_fmpy(path)
     n = assert_shifted(built, ours.recorder, theirs, exact=False)
-    assert n == 9999
+    assert n == min(len(theirs), len(ours.recorder) - 1) >= 9999  # every row both have is checked
     assert np.abs(ours.recorder["sensor.measured_force_y_N"]).max() > 100  # not a trivial run
     # simulate_ssp applies only its parameter_set argument, not the SSD's ParameterBindings
     bare = simulate_ssp(str(path), **ssp_experiment(path))
@@ -369,7 +369,7 @@ def test_third_party_fmu_in_fmpy_equals_our_master_with_the_documented_shift(lag
     ours = built.run().recorder
     theirs = run_fmpy(path)
     n = assert_shifted(built, ours, theirs, exact=True, skip=("b.s", "c.s"))
-    assert n == 255
+    assert n == 256
     # the run exercises every port kind: b holds while a is high, echoes a's step count (+ offset 3)
     assert ours["a.high"].any() and not ours["a.high"].all()
     assert ours["b.echo"][-1] == ours["a.steps"][-2] and ours["b.steps"][-1] == ours["a.steps"][-1] + 3

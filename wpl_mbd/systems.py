@@ -150,6 +150,8 @@ class BuiltSystem:
         try:
             master.initialize(0.0)
             master.run(self._steps(), progress=tick)
+            if c is None:  # a fixed-time run ends with the point at stop_time_s
+                master.finish()
         except Exception as exc:  # keep the partial record; the caller reports the error
             error = f"{type(exc).__name__}: {exc}"
         finally:

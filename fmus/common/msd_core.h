@@ -5,10 +5,26 @@
  * voluntary point X_v(t) and touches the robot handle through a contact spring-damper:
  *     m dv_a/dt = K (X_v - x_a) + D (V_v - v_a) - F_c,
  *     F_c = K_c (x_a - X) + D_c (v_a - V)      (output: force on the robot)
- * X_v is a minimum-jerk traversal of the desired path (the voluntary motion the spring of
- * Eq. (4) stands for): tau = clamp((t - t_start) / T_k, 0, 1),
- *     x_v = x_start + (x_end - x_start)(10 tau^3 - 15 tau^4 + 6 tau^5), y_v = y_d(x_v), z_v = plane_z.
- * T_k = period_s (1 + period_spread u_k), u_k = 2 U(seed, k) - 1, U = splitmix64 uniform.
+ * X_v, V_v (the voluntary motion the spring of Eq. (4) stands for) follow the Integer parameter
+ * progression_mode:
+ *   0 "time" (default): the human leads with its own timing, a minimum-jerk traversal of the
+ *     desired path: tau = clamp((t - t_start) / T_k, 0, 1),
+ *     x_v = x_start + (x_end - x_start)(10 tau^3 - 15 tau^4 + 6 tau^5), y_v = y_d(x_v), z_v = plane_z,
+ *     V_v = dX_v/dt; T_k = period_s (1 + period_spread u_k), u_k = 2 U(seed, k) - 1, U = splitmix64
+ *     uniform, drawn per iteration k.
+ *   1 "follow": the intent is spatial, the desired path point at the robot's (perceived) x:
+ *     x_v = clamp(X_x, x_start, x_end), y_v = y_d(x_v), z_v = plane_z,
+ *     V_v = (V_x, y_d'(x_v) V_x, 0) for x_start <= X_x <= x_end, V_v = 0 outside (clamped; the
+ *     clamp is to the path's x range, so x_start > x_end works too).
+ *     The hand accompanies the robot along x and pushes it laterally towards the path: with the
+ *     robot still at (X_x, y_d(X_x) + d, plane_z) the steady force is -(K K_c / (K + K_c)) d on y,
+ *     0 on x and z. X, V are the robot inputs held over the step (in msd_human_delayed the
+ *     delayed ones), so X_v is constant over one fmi2DoStep. No period is drawn: seed,
+ *     period_s and period_spread are unused, the state's period and the local
+ *     iteration_period_s are 0; t_start / iteration_start_s still mark the last restart (grip).
+ *   The dependence of the force on X through X_v goes through the hand state only (the output
+ *   is the contact force of the state and the inputs at the same point), so the direct
+ *   feedthrough is per axis in both modes: pos_a, vel_a -> force_a (msd_human).
  *
  * Iterations and grip (evaluated in fmi2DoStep, so they act from the next communication point):
  * the first fmi2DoStep and every change of `iteration` arm a restart; at the first step with
@@ -61,8 +77,8 @@ const char *const REAL_NAMES[N_REAL] = {
     [VR_HAND_X] = "hand_x_m", [VR_HAND_Y] = "hand_y_m", [VR_HAND_Z] = "hand_z_m",
     [VR_ITERATION_PERIOD] = "iteration_period_s", [VR_ITERATION_START] = "iteration_start_s"};
 
-const char INTEGER_CAUSALITY[N_INTEGER] = {'p'};
-const char *const INTEGER_NAMES[N_INTEGER] = {"seed"};
+const char INTEGER_CAUSALITY[N_INTEGER] = {[VR_SEED] = 'p', [VR_PROGRESSION_MODE] = 'p'};
+const char *const INTEGER_NAMES[N_INTEGER] = {[VR_SEED] = "seed", [VR_PROGRESSION_MODE] = "progression_mode"};
 
 void model_defaults(Instance *c) {
     memset(c->r, 0, sizeof c->r);
@@ -86,26 +102,40 @@ void model_defaults(Instance *c) {
     c->r[VR_PATH + 5] = -0.1;
     c->r[VR_PATH + 6] = 0.0;
     c->i[VR_SEED] = 0;
+    c->i[VR_PROGRESSION_MODE] = PROGRESSION_TIME;
 }
 
 static long long iteration_input(const Instance *c) {
     return llround(wpl_clamp(c->r[VR_ITERATION], -1e15, 1e15));
 }
 
-/* T_k = period_s (1 + period_spread u_k), u_k uniform in [-1, 1) */
+static int follow_mode(const Instance *c) { return c->i[VR_PROGRESSION_MODE] == PROGRESSION_FOLLOW; }
+
+/* T_k = period_s (1 + period_spread u_k), u_k uniform in [-1, 1); 0 in follow mode (no timing) */
 static double iteration_period(const Instance *c, long long k) {
-    double u = 2.0 * wpl_uniform((uint64_t)(int64_t)c->i[VR_SEED], (uint64_t)(int64_t)k) - 1.0;
+    double u;
+    if (follow_mode(c)) return 0.0;
+    u = 2.0 * wpl_uniform((uint64_t)(int64_t)c->i[VR_SEED], (uint64_t)(int64_t)k) - 1.0;
     return c->r[VR_PERIOD] * (1.0 + c->r[VR_PERIOD_SPREAD] * u);
 }
 
-/* minimum-jerk voluntary point X_v(t) and its velocity V_v(t) */
-static void voluntary(const Instance *c, const WplPath *p, double t, double *X, double *V) {
-    double tau = wpl_clamp((t - c->m.t_start) / c->m.period, 0.0, 1.0);
-    double tau3 = tau * tau * tau, span = p->x_end - p->x_start;
-    double shape = 10.0 * tau3 - 15.0 * tau3 * tau + 6.0 * tau3 * tau * tau;
-    double rate = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / c->m.period; /* d shape / dt */
-    X[0] = p->x_start + span * shape;
-    V[0] = span * rate;
+/* voluntary point X_v and its velocity V_v at time t; robot: pos (0..2), vel (3..5) as perceived.
+ * time mode: minimum-jerk traversal in time (robot unused); follow mode: the path point at the
+ * robot's x (t unused) */
+static void voluntary(const Instance *c, const WplPath *p, double t, const double *robot, double *X, double *V) {
+    if (follow_mode(c)) {
+        double lo = fmin(p->x_start, p->x_end), hi = fmax(p->x_start, p->x_end);
+        int inside = robot[0] >= lo && robot[0] <= hi;
+        X[0] = wpl_clamp(robot[0], lo, hi);
+        V[0] = inside ? robot[3] : 0.0;
+    } else {
+        double tau = wpl_clamp((t - c->m.t_start) / c->m.period, 0.0, 1.0);
+        double tau3 = tau * tau * tau, span = p->x_end - p->x_start;
+        double shape = 10.0 * tau3 - 15.0 * tau3 * tau + 6.0 * tau3 * tau * tau;
+        double rate = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / c->m.period; /* d shape / dt */
+        X[0] = p->x_start + span * shape;
+        V[0] = span * rate;
+    }
     X[1] = wpl_path_y(p, X[0]);
     V[1] = wpl_path_dy(p, X[0]) * V[0];
     X[2] = p->plane_z;
@@ -128,6 +158,11 @@ fmi2Status model_initialize(Instance *c) {
         !check_parameter(c, VR_CONTACT_DAMPING, 0.0, 1, INFINITY) || !check_parameter(c, VR_PERIOD, 0.0, 0, INFINITY) ||
         !check_parameter(c, VR_PERIOD_SPREAD, 0.0, 1, 1.0) || !check_parameter(c, VR_SUBSTEP, 0.0, 0, INFINITY))
         return fmi2Error;
+    if (c->i[VR_PROGRESSION_MODE] != PROGRESSION_TIME && c->i[VR_PROGRESSION_MODE] != PROGRESSION_FOLLOW) {
+        wpl_log(c, fmi2Error, "logStatusError", "progression_mode = %d must be 0 (time) or 1 (follow)",
+                (int)c->i[VR_PROGRESSION_MODE]);
+        return fmi2Error;
+    }
 #if MSD_DELAYED
     if (!check_parameter(c, VR_REACTION_DELAY, 0.0, 1, INFINITY)) return fmi2Error;
     history_clear(&c->m.history, 6);
@@ -162,7 +197,7 @@ void model_outputs(Instance *c) {
     double robot[6], Xv[3], Vv[3];
     int k;
     robot_state(c, c->time, robot);
-    voluntary(c, &p, c->time, Xv, Vv);
+    voluntary(c, &p, c->time, robot, Xv, Vv);
     for (k = 0; k < 3; k++) {
         c->r[VR_FORCE_X + k] = c->m.gripping ? c->r[VR_CONTACT_STIFFNESS] * (c->m.xa[k] - robot[k]) +
                                                    c->r[VR_CONTACT_DAMPING] * (c->m.va[k] - robot[3 + k])
@@ -189,9 +224,9 @@ static void integrate(Instance *c, double t, double h, const double *robot) {
     dt = h / (double)n;
     for (j = 0; j < n; j++) {
         double t0 = t + (double)j * dt, X0[3], V0[3], X1[3], V1[3], X2[3], V2[3];
-        voluntary(c, &p, t0, X0, V0);
-        voluntary(c, &p, t0 + 0.5 * dt, X1, V1);
-        voluntary(c, &p, t0 + dt, X2, V2);
+        voluntary(c, &p, t0, robot, X0, V0); /* follow mode: the same point three times (robot held) */
+        voluntary(c, &p, t0 + 0.5 * dt, robot, X1, V1);
+        voluntary(c, &p, t0 + dt, robot, X2, V2);
         for (k = 0; k < 3; k++) {
             double X = robot[k], V = robot[3 + k], x = c->m.xa[k], v = c->m.va[k];
             double k1x = v, k1v = acceleration(c, X0[k], V0[k], X, V, x, v);
@@ -229,7 +264,10 @@ fmi2Status model_do_step(Instance *c, double t, double h) {
             c->m.restart_pending = 0;
             c->m.t_start = t;
             c->m.period = iteration_period(c, k);
-            wpl_log(c, fmi2OK, "logEvents", "t = %g s: iteration %lld starts, T_k = %g s", t, k, c->m.period);
+            if (follow_mode(c))
+                wpl_log(c, fmi2OK, "logEvents", "t = %g s: iteration %lld starts (follow mode)", t, k);
+            else
+                wpl_log(c, fmi2OK, "logEvents", "t = %g s: iteration %lld starts, T_k = %g s", t, k, c->m.period);
         }
         for (j = 0; j < 3; j++) { /* (re-)grip the handle */
             c->m.xa[j] = robot[j];

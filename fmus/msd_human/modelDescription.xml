@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="msd_human" guid="{c62a0f96-f2a4-4a2a-8b56-b9c0e2da6dcf}"
-  description="Mass-spring-damper human arm with voluntary minimum-jerk motion along the desired path"
+  description="Mass-spring-damper human arm with voluntary motion along the desired path (progression_mode 0: minimum-jerk in time; 1: following the robot's x)"
   author="wpl-mbd" version="0.1.0" generationTool="wpl-mbd (hand-written C)"
   variableNamingConvention="flat" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="msd_human" needsExecutionTool="false"
@@ -98,11 +98,11 @@
       <Real unit="N.s/m" start="50.0"/>
     </ScalarVariable>
     <!-- 17 --><ScalarVariable name="period_s" valueReference="16" causality="parameter" variability="fixed" initial="exact"
-      description="nominal duration of one traversal (Table II: 32-57 s)">
+      description="nominal duration of one traversal (Table II: 32-57 s); progression_mode 0 only">
       <Real unit="s" start="50.0"/>
     </ScalarVariable>
     <!-- 18 --><ScalarVariable name="period_spread" valueReference="17" causality="parameter" variability="fixed" initial="exact"
-      description="T_k = period_s*(1 + period_spread*u_k), u_k uniform in [-1, 1] per iteration">
+      description="T_k = period_s*(1 + period_spread*u_k), u_k uniform in [-1, 1] per iteration; progression_mode 0 only">
       <Real unit="1" start="0.15"/>
     </ScalarVariable>
     <!-- 19 --><ScalarVariable name="substep_s" valueReference="18" causality="parameter" variability="fixed" initial="exact"
@@ -138,15 +138,15 @@
       <Real unit="m" start="0.0"/>
     </ScalarVariable>
     <!-- 27 --><ScalarVariable name="voluntary_x_m" valueReference="26" causality="local" variability="continuous" initial="calculated"
-      description="X_v, minimum-jerk voluntary point on the desired path, x">
+      description="X_v, voluntary point on the desired path (minimum-jerk in time, or at the robot's x in follow mode), x">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 28 --><ScalarVariable name="voluntary_y_m" valueReference="27" causality="local" variability="continuous" initial="calculated"
-      description="X_v, minimum-jerk voluntary point on the desired path, y">
+      description="X_v, voluntary point on the desired path (minimum-jerk in time, or at the robot's x in follow mode), y">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 29 --><ScalarVariable name="voluntary_z_m" valueReference="28" causality="local" variability="continuous" initial="calculated"
-      description="X_v, minimum-jerk voluntary point on the desired path, z">
+      description="X_v, voluntary point on the desired path (minimum-jerk in time, or at the robot's x in follow mode), z">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 30 --><ScalarVariable name="hand_x_m" valueReference="29" causality="local" variability="continuous" initial="calculated"
@@ -162,7 +162,7 @@
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 33 --><ScalarVariable name="iteration_period_s" valueReference="32" causality="local" variability="continuous" initial="calculated"
-      description="T_k of the current iteration">
+      description="T_k of the current iteration (0 in follow mode: no period)">
       <Real unit="s"/>
     </ScalarVariable>
     <!-- 34 --><ScalarVariable name="iteration_start_s" valueReference="33" causality="local" variability="continuous" initial="calculated"
@@ -170,11 +170,17 @@
       <Real unit="s"/>
     </ScalarVariable>
     <!-- 35 --><ScalarVariable name="seed" valueReference="0" causality="parameter" variability="fixed" initial="exact"
-      description="seed of the per-iteration period draw u_k (splitmix64 of seed and k)">
+      description="seed of the per-iteration period draw u_k (splitmix64 of seed and k); progression_mode 0 only">
+      <Integer start="0"/>
+    </ScalarVariable>
+    <!-- 36 --><ScalarVariable name="progression_mode" valueReference="1" causality="parameter" variability="fixed" initial="exact"
+      description="0 = time: X_v is a minimum-jerk traversal of the path in time (duration T_k); 1 = follow: X_v = (c, y_d(c), plane_z), c = clamp(robot x, x_start, x_end), V_v = (V_x, y_d'(c) V_x, 0) inside, 0 where clamped">
       <Integer start="0"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>
+    <!-- direct feedthrough per axis in both progression modes: in follow mode X_v depends on pos_x, vel_x,
+         but it acts on the hand state only (integrated in fmi2DoStep), not on the force at the same point -->
     <Outputs>
       <Unknown index="9" dependencies="1 4"/>
       <Unknown index="10" dependencies="2 5"/>

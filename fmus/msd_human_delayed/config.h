@@ -25,7 +25,9 @@ enum { /* Real value references (= index in modelDescription.xml minus 1) */
     N_REAL
 };
 
-enum { VR_SEED, N_INTEGER }; /* Integer value references */
+enum { VR_SEED, VR_PROGRESSION_MODE, N_INTEGER }; /* Integer value references */
+
+enum { PROGRESSION_TIME = 0, PROGRESSION_FOLLOW = 1 }; /* values of progression_mode */
 
 typedef struct {
     double xa[3], va[3];   /* hand position and velocity */
@@ -33,7 +35,8 @@ typedef struct {
     int started;           /* the first fmi2DoStep has run */
     int restart_pending;   /* a new iteration was seen: restart the voluntary motion at the next grip */
     long long iteration;   /* iteration k of the running voluntary motion */
-    double t_start, period; /* start time and duration T_k of the voluntary motion */
+    double t_start, period; /* start time and duration T_k of the voluntary motion (T_k: time
+                               mode only; 0 in follow mode, where no period is drawn) */
 #if MSD_DELAYED
     History history;       /* robot pos (3) and vel (3) at communication points */
 #endif

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="msd_human_delayed" guid="{aca0defa-ed7d-415f-adad-abce730b088c}"
-  description="Mass-spring-damper human arm with voluntary minimum-jerk motion and a reaction delay: the model uses the robot position/velocity delayed by reaction_delay_s, read from the inputs of earlier steps, so no output depends on the inputs set at the same communication point (no direct feedthrough; a delay shorter than the step acts as one step)"
+  description="Mass-spring-damper human arm with voluntary motion along the desired path (progression_mode 0: minimum-jerk in time; 1: following the robot's x) and a reaction delay: the model uses the robot position/velocity delayed by reaction_delay_s, read from the inputs of earlier steps, so no output depends on the inputs set at the same communication point (no direct feedthrough; a delay shorter than the step acts as one step)"
   author="wpl-mbd" version="0.1.0" generationTool="wpl-mbd (hand-written C)"
   variableNamingConvention="flat" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="msd_human_delayed" needsExecutionTool="false"
@@ -98,11 +98,11 @@
       <Real unit="N.s/m" start="50.0"/>
     </ScalarVariable>
     <!-- 17 --><ScalarVariable name="period_s" valueReference="16" causality="parameter" variability="fixed" initial="exact"
-      description="nominal duration of one traversal (Table II: 32-57 s)">
+      description="nominal duration of one traversal (Table II: 32-57 s); progression_mode 0 only">
       <Real unit="s" start="50.0"/>
     </ScalarVariable>
     <!-- 18 --><ScalarVariable name="period_spread" valueReference="17" causality="parameter" variability="fixed" initial="exact"
-      description="T_k = period_s*(1 + period_spread*u_k), u_k uniform in [-1, 1] per iteration">
+      description="T_k = period_s*(1 + period_spread*u_k), u_k uniform in [-1, 1] per iteration; progression_mode 0 only">
       <Real unit="1" start="0.15"/>
     </ScalarVariable>
     <!-- 19 --><ScalarVariable name="substep_s" valueReference="18" causality="parameter" variability="fixed" initial="exact"
@@ -142,15 +142,15 @@
       <Real unit="m" start="0.0"/>
     </ScalarVariable>
     <!-- 28 --><ScalarVariable name="voluntary_x_m" valueReference="27" causality="local" variability="continuous" initial="calculated"
-      description="X_v, minimum-jerk voluntary point on the desired path, x">
+      description="X_v, voluntary point on the desired path (minimum-jerk in time, or at the robot's x in follow mode), x">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 29 --><ScalarVariable name="voluntary_y_m" valueReference="28" causality="local" variability="continuous" initial="calculated"
-      description="X_v, minimum-jerk voluntary point on the desired path, y">
+      description="X_v, voluntary point on the desired path (minimum-jerk in time, or at the robot's x in follow mode), y">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 30 --><ScalarVariable name="voluntary_z_m" valueReference="29" causality="local" variability="continuous" initial="calculated"
-      description="X_v, minimum-jerk voluntary point on the desired path, z">
+      description="X_v, voluntary point on the desired path (minimum-jerk in time, or at the robot's x in follow mode), z">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 31 --><ScalarVariable name="hand_x_m" valueReference="30" causality="local" variability="continuous" initial="calculated"
@@ -166,7 +166,7 @@
       <Real unit="m"/>
     </ScalarVariable>
     <!-- 34 --><ScalarVariable name="iteration_period_s" valueReference="33" causality="local" variability="continuous" initial="calculated"
-      description="T_k of the current iteration">
+      description="T_k of the current iteration (0 in follow mode: no period)">
       <Real unit="s"/>
     </ScalarVariable>
     <!-- 35 --><ScalarVariable name="iteration_start_s" valueReference="34" causality="local" variability="continuous" initial="calculated"
@@ -174,7 +174,11 @@
       <Real unit="s"/>
     </ScalarVariable>
     <!-- 36 --><ScalarVariable name="seed" valueReference="0" causality="parameter" variability="fixed" initial="exact"
-      description="seed of the per-iteration period draw u_k (splitmix64 of seed and k)">
+      description="seed of the per-iteration period draw u_k (splitmix64 of seed and k); progression_mode 0 only">
+      <Integer start="0"/>
+    </ScalarVariable>
+    <!-- 37 --><ScalarVariable name="progression_mode" valueReference="1" causality="parameter" variability="fixed" initial="exact"
+      description="0 = time: X_v is a minimum-jerk traversal of the path in time (duration T_k); 1 = follow: X_v = (c, y_d(c), plane_z), c = clamp(robot x, x_start, x_end), V_v = (V_x, y_d'(c) V_x, 0) inside, 0 where clamped (robot pos/vel delayed by reaction_delay_s)">
       <Integer start="0"/>
     </ScalarVariable>
   </ModelVariables>

@@ -62,34 +62,51 @@ class Master:
         except Exception as exc:  # a component's own failure, named with where and when
             raise ComponentError(comp.name, self.t, f"{method} failed: {type(exc).__name__}: {exc}") from exc
 
-    def step(self) -> bool:
-        """One communication step; False once a component asks to stop (nothing is stepped then)."""
+    def _exchange(self, record: bool) -> None:
+        """Set inputs and read outputs at the current communication point (and record them)."""
         previous = self.values
         current: dict[str, dict[str, float]] = {}
-        comp = None
+        for comp, early in zip(self.components, self._early):
+            self._current = comp
+            if early:
+                comp.set_inputs({port: (previous if delayed else current)[sc][sp] for port, sc, sp, delayed in early})
+            current[comp.name] = comp.get_outputs()
+        for comp, late in zip(self.components, self._late):
+            self._current = comp
+            if late:
+                comp.set_inputs({port: current[sc][sp] for port, sc, sp in late})
+        self.values = current
+        if record:
+            self.recorder.append(self.t, [current[c][p] for c, p in self._ports])
+
+    def step(self) -> bool:
+        """One communication step; False once a component asks to stop (nothing is stepped then)."""
+        self._current = None
         try:
-            for comp, early in zip(self.components, self._early):
-                if early:
-                    comp.set_inputs({port: (previous if delayed else current)[sc][sp]
-                                     for port, sc, sp, delayed in early})
-                current[comp.name] = comp.get_outputs()
-            for comp, late in zip(self.components, self._late):
-                if late:
-                    comp.set_inputs({port: current[sc][sp] for port, sc, sp in late})
-            self.values = current
-            if self.steps % self.record_every == 0:
-                self.recorder.append(self.t, [current[c][p] for c, p in self._ports])
+            self._exchange(self.steps % self.record_every == 0)
             if any(c.terminate_requested() for c in self.components):
                 return False
             for comp in self.components:
+                self._current = comp
                 comp.do_step(self.t, self.h)
         except WplError:
             raise
         except Exception as exc:  # a component's own failure, named with where and when
-            raise ComponentError(comp.name, self.t, f"{type(exc).__name__}: {exc}") from exc
+            name = self._current.name if self._current is not None else "?"
+            raise ComponentError(name, self.t, f"{type(exc).__name__}: {exc}") from exc
         self.steps += 1
         self.t = self.t0 + self.steps * self.h
         return True
+
+    def finish(self) -> None:
+        """Exchange and record the last communication point (the state after the last step)."""
+        try:
+            self._exchange(True)
+        except WplError:
+            raise
+        except Exception as exc:
+            name = self._current.name if self._current is not None else "?"
+            raise ComponentError(name, self.t, f"{type(exc).__name__}: {exc}") from exc
 
     def run(self, max_steps: int, progress=None) -> int:
         """Step until a component asks to stop or ``max_steps``; returns the steps taken."""

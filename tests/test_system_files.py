@@ -1,0 +1,135 @@
+"""System files: slot fillers by kind, validation errors naming file and connection, any FMU in a slot."""
+
+import math
+
+import numpy as np
+import pytest
+
+from test_fmu_component import lag_fmu  # noqa: F401  (fixture: a small third-party-style FMU)
+from wpl_mbd.config import load_scenario, models_dir
+from wpl_mbd.errors import ConfigError, ConnectionError_
+from wpl_mbd.evaluation.metrics import iteration_metrics
+from wpl_mbd.simulation import run_method
+from wpl_mbd.systems import load_system
+
+PYTHON_SYSTEM = (models_dir() / "systems" / "paper-sim-python.toml").read_text()
+SCENARIO = (models_dir() / "paper-sim.toml").as_posix()
+
+
+def write(tmp_path, text, name="sys.toml"):
+    path = tmp_path / name
+    path.write_text(text.replace('scenario = "../paper-sim.toml"', f'scenario = "{SCENARIO}"'))
+    return path
+
+
+def test_python_system_file_gives_the_same_numbers_as_the_scenario_run():
+    built = load_system(models_dir() / "systems" / "paper-sim-python.toml", iterations=3)
+    run = built.run()
+    direct = run_method(built.scenario, "proposed")
+    path = built.scenario.path.geometry()
+    assert iteration_metrics(run, path) == iteration_metrics(direct, path)
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ('from = "robot.pos_{axis}_m"\nto = "human.pos_{axis}_m"', 'from = "robt.pos_{axis}_m"\nto = "human.pos_{axis}_m"',
+     "connection robt.pos_x_m -> human.pos_x_m: unknown component 'robt'; components are ['controller', 'human', 'robot']"),
+    ('from = "robot.pos_{axis}_m"\nto = "human.pos_{axis}_m"', 'from = "robot.position_{axis}_m"\nto = "human.pos_{axis}_m"',
+     "connection robot.position_x_m -> human.pos_x_m: 'robot.position_x_m' is not a port of 'robot'; a connection "
+     "starts at an output: ['pos_x_m', 'pos_y_m', 'pos_z_m', 'vel_x_m_per_s', 'vel_y_m_per_s', 'vel_z_m_per_s']"),
+    ('from = "robot.pos_{axis}_m"\nto = "human.pos_{axis}_m"', 'from = "robot.ref_pos_{axis}_m"\nto = "human.pos_{axis}_m"',
+     "connection robot.ref_pos_x_m -> human.pos_x_m: 'robot.ref_pos_x_m' is an input of 'robot'; a connection "
+     "starts at an output: ['pos_x_m', 'pos_y_m', 'pos_z_m', 'vel_x_m_per_s', 'vel_y_m_per_s', 'vel_z_m_per_s']"),
+    ('from = "human.force_{axis}_N"\nto = "controller.force_{axis}_N"', 'from = "human.force_{axis}_N"\nto = "controller.pos_{axis}_m"',
+     "connection human.force_x_N -> controller.pos_x_m: unit mismatch: 'human.force_x_N' is in 'N', "
+     "'controller.pos_x_m' in 'm'"),
+])
+def test_bad_connections_are_rejected_naming_file_and_connection(tmp_path, old, new, message):
+    assert old in PYTHON_SYSTEM
+    path = write(tmp_path, PYTHON_SYSTEM.replace(old, new))
+    with pytest.raises(ConnectionError_) as info:
+        load_system(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def test_unconnected_required_input_is_named(tmp_path):
+    text = PYTHON_SYSTEM.replace('[[connections]]\nfrom = "controller.ref_pos_{axis}_m"\nto = "robot.ref_pos_{axis}_m"\n', "")
+    path = write(tmp_path, text)
+    with pytest.raises(ConnectionError_) as info:
+        load_system(path)
+    assert str(info.value) == f"{path}: required input 'robot.ref_pos_x_m' (m) is not connected"
+
+
+def test_unknown_kind_model_and_parameter_are_config_errors(tmp_path):
+    path = write(tmp_path, PYTHON_SYSTEM.replace('model = "ideal_robot"', 'model = "perfect_robot"'))
+    with pytest.raises(ConfigError) as info:
+        load_system(path)
+    assert str(info.value) == (f"{path}: components.robot.model = 'perfect_robot': python models are "
+                               "('controller', 'ideal_robot', 'spring_human')")
+    path = write(tmp_path, PYTHON_SYSTEM.replace("stiffness_N_per_m = 10.0", "stiffnes_N_per_m = 10.0"))
+    with pytest.raises(ConfigError, match=r"components.human.parameters.stiffnes_N_per_m = 10.0: unknown parameter"):
+        load_system(path)
+    path = write(tmp_path, PYTHON_SYSTEM.replace('kind = "python"\nmodel = "ideal_robot"', 'kind = "robot"\nmodel = "ideal_robot"'))
+    with pytest.raises(ConfigError, match=r"components.robot.kind = 'robot': Input should be 'python', 'fmu', 'dart' or 'hil'"):
+        load_system(path)
+    path = write(tmp_path, PYTHON_SYSTEM.replace(f'scenario = "../paper-sim.toml"', 'scenario = "nowhere.toml"'), "s2.toml")
+    with pytest.raises(ConfigError, match=r"system.scenario = 'nowhere.toml': no such scenario file"):
+        load_system(path)
+
+
+def lag_system(lag, connections, extra=""):
+    return f"""
+[system]
+name = "lags"
+description = "two first-order lags from a test FMU"
+step_s = 0.01
+stop_time_s = 1.0
+
+[components.a]
+kind = "fmu"
+model = "{lag.as_posix()}"
+parameters = {{ T = 0.5, y0 = 1.0 }}
+
+[components.b]
+kind = "fmu"
+model = "{lag.as_posix()}"
+parameters = {{ T = 0.2 }}
+{extra}
+{connections}
+"""
+
+
+def test_an_fmu_that_is_not_ours_runs_in_a_system(tmp_path, lag_fmu):  # noqa: F811
+    path = tmp_path / "lags.toml"
+    path.write_text(lag_system(lag_fmu, '[[connections]]\nfrom = "a.y"\nto = "b.u"\n'))
+    run = load_system(path).run()
+    assert run.error is None and len(run.recorder) == 101
+    a, b = run.recorder["a.y"], run.recorder["b.y"]
+    # exact discretisation of y' = (u - y) / T with u held over each step (Gauss-Seidel: b sees a at t_k)
+    h = 0.01
+    ea, eb = math.exp(-h / 0.5), math.exp(-h / 0.2)
+    want_a, want_b = [1.0], [0.0]
+    for _ in range(100):
+        want_a.append(ea * want_a[-1])
+        want_b.append(eb * want_b[-1] + (1 - eb) * want_a[-2])
+    assert np.allclose(a, want_a, atol=1e-12) and np.allclose(b, want_b, atol=1e-12)
+
+
+def test_algebraic_loop_through_fmu_feedthrough_is_reported_and_broken_where_the_file_says(tmp_path, lag_fmu):  # noqa: F811
+    loop = '[[connections]]\nfrom = "a.w"\nto = "b.u"\n\n[[connections]]\nfrom = "b.w"\nto = "a.u"\n'
+    path = tmp_path / "loop.toml"
+    path.write_text(lag_system(lag_fmu, loop))
+    with pytest.raises(ConnectionError_) as info:
+        load_system(path)
+    assert str(info.value) == (f"{path}: algebraic loop: a.w -> b.w -> a.w; break it by marking one connection in "
+                               "the loop `delayed = true` in the system file")
+    path.write_text(lag_system(lag_fmu, loop.replace('to = "a.u"\n', 'to = "a.u"\ndelayed = true\n')))
+    assert load_system(path).run().error is None
+
+
+def test_fmu_parameter_that_does_not_exist_is_named(tmp_path, lag_fmu):  # noqa: F811
+    path = tmp_path / "lags.toml"
+    path.write_text(lag_system(lag_fmu, "[[connections]]\nfrom = \"a.y\"\nto = \"b.u\"\n").replace("T = 0.2", "TT = 0.2"))
+    with pytest.raises(ConfigError) as info:
+        load_system(path)
+    assert str(info.value) == (f"{path}: components.b.parameters.TT = 0.2: not a parameter of FMU 'lag'; "
+                               "parameters: ['T', 'y0', 't_end']")
