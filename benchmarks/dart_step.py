@@ -3,6 +3,8 @@
 Run: ``python benchmarks/dart_step.py [seconds_simulated]``. The hand tracks the paper
 experiment's path at 0.03 m/s in tracking mode; the master-facing call is
 ``do_step(t, 0.001)`` (one control step per call) and ``do_step(t, 0.01)`` (ten per call).
+The last line is the floor: the DART calls of one control step alone (``World.step`` and the
+state and dynamics queries the law makes), without the law's arithmetic or the protocol.
 """
 
 from __future__ import annotations
@@ -11,7 +13,11 @@ import math
 import sys
 import time
 
+import dartpy as dart
+import numpy as np
+
 from wpl_mbd.components.dart_sawyer import DartSawyer
+from wpl_mbd.components.sawyer_model import DEFAULT_URDF, load_skeleton
 
 
 def bench(seconds: float, h: float) -> float:
@@ -30,9 +36,36 @@ def bench(seconds: float, h: float) -> float:
     return (time.perf_counter() - start) / round(seconds / robot.period)
 
 
+def bench_dart_alone(seconds: float) -> float:
+    """World.step plus the queries of one control step; gravity torque with a small wobble."""
+    robot = DartSawyer("robot")
+    world = dart.simulation.World()
+    world.setTimeStep(robot.period)
+    world.setGravity(np.array([0.0, 0.0, -9.81]))
+    skel = load_skeleton(DEFAULT_URDF)
+    skel.setPositions(robot.q_start)
+    world.addSkeleton(skel)
+    hand, frame = skel.getBodyNode("right_hand"), dart.dynamics.Frame.World()
+    hold = np.array(robot.model.gravity(robot.q_start))
+    n = round(seconds / robot.period)
+    wobble = np.sin(np.arange(n) * robot.period * 2 * math.pi)[:, None] * np.full(7, 0.5)
+    start = time.perf_counter()
+    for k in range(n):
+        skel.getPositions(), skel.getVelocities(), hand.getJacobian(frame), hand.getTransform().matrix()
+        skel.getInvMassMatrix(), hand.getJacobianClassicDeriv(frame)
+        skel.setAccelerations(wobble[k])
+        skel.computeInverseDynamics(False, False, False)
+        skel.getForces()
+        skel.setForces(hold + wobble[k])
+        world.step()
+    return (time.perf_counter() - start) / n
+
+
 if __name__ == "__main__":
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
     for h in (0.001, 0.01):
         per_step = bench(seconds, h)
         print(f"DartSawyer, communication step {h * 1e3:g} ms: {per_step * 1e6:.1f} us wall per 1 kHz "
               f"control step ({1e-3 / per_step:.1f}x real time)")
+    per_step = bench_dart_alone(seconds)
+    print(f"DART calls alone (World.step + the law's queries): {per_step * 1e6:.1f} us wall per control step")

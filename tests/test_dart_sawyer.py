@@ -393,3 +393,121 @@ def test_step_that_is_not_a_multiple_of_the_control_period_is_refused():
         r.do_step(0.01, 0.0025)
     assert str(info.value) == ("component 'robot' at t = 0.01 s: communication step h = 0.0025 s is not a "
                                "positive multiple of control_period_s = 0.001 s")
+
+
+# -- the optimised law against a straightforward implementation --------------------------
+class ReferenceImpedance:
+    """The law of DartSawyer's module docstring written plainly (linear rows first, np.linalg.inv,
+    no precomputed maps), on a DART world of its own; for checking the optimised component."""
+
+    def __init__(self, robot):
+        p = robot.parameters
+        self.tracking = p["mode"] == "tracking"
+        self.h = p["control_period_s"]
+        self.origin = np.array([p["task_origin_x_m"], p["task_origin_y_m"], p["task_origin_z_m"]])
+        self.kp = np.array([p["stiffness_xy_N_per_m"]] * 2 + [p["stiffness_z_N_per_m"]])
+        self.kv = np.array([p["damping_xy_N_s_per_m"]] * 2 + [p["damping_z_N_s_per_m"]])
+        w_o = 2 * math.pi * p["orientation_natural_freq_Hz"]
+        self.ko = (w_o**2, 2 * p["orientation_damping_ratio"] * w_o)
+        w_n = 2 * math.pi * p["posture_natural_freq_Hz"]
+        self.kn = (w_n**2, 2 * p["posture_damping_ratio"] * w_n)
+        self.q_start = np.array(robot.q_start)
+        self.world = dart.simulation.World()
+        self.world.setTimeStep(self.h)
+        self.world.setGravity(np.array([0.0, 0.0, -GRAVITY]))
+        self.skel = load_skeleton(URDF)
+        self.skel.setPositions(self.q_start)
+        self.world.addSkeleton(self.skel)
+        self.hand = self.skel.getBodyNode("right_hand")
+        self.rot_start = np.array(self.hand.getWorldTransform().rotation())
+        self.effort = np.array(self.skel.getForceUpperLimits())
+        self.saturated_steps, self.max_abs_torque = 0, np.zeros(7)
+
+    def torque(self, ref, ref_vel, ref_acc, f_meas):
+        world, s, hand = dart.dynamics.Frame.World(), self.skel, self.hand
+        q, dq = np.array(s.getPositions()), np.array(s.getVelocities())
+        m = np.array(s.getMassMatrix())
+        m_inv = np.linalg.inv(m)
+        jv, jw = np.array(hand.getLinearJacobian(world)), np.array(hand.getAngularJacobian(world))
+        jac = np.vstack((jv, jw))
+        djac = np.vstack((hand.getLinearJacobianDeriv(world), hand.getAngularJacobianDeriv(world)))
+        pose = hand.getWorldTransform()
+        p, rot = np.array(pose.translation()), np.array(pose.rotation())
+        e = p - (ref + self.origin)
+        de = jv @ dq - ref_vel
+        lam_inv = jv @ m_inv @ jv.T  # Lambda^-1
+        a_pos = ref_acc + lam_inv @ (-self.kv * de - self.kp * e)
+        skew = self.rot_start @ rot.T
+        e_rot = 0.5 * np.array([skew[2, 1] - skew[1, 2], skew[0, 2] - skew[2, 0], skew[1, 0] - skew[0, 1]])
+        a_rot = self.ko[0] * e_rot - self.ko[1] * (jw @ dq)
+        tau0 = m @ (self.kn[0] * (self.q_start - q) - self.kn[1] * dq)
+        lam6 = np.linalg.inv(jac @ m_inv @ jac.T)
+        a6 = np.concatenate((a_pos, a_rot)) - djac @ dq - jac @ m_inv @ tau0
+        tau = jac.T @ lam6 @ a6 + tau0 + np.array(s.getCoriolisForces()) + np.array(s.getGravityForces())
+        if self.tracking:
+            tau = tau - jv.T @ f_meas
+        return tau
+
+    def step(self, inputs):
+        ref, ref_vel, ref_acc, f_ext, f_meas = _input_vectors(inputs)
+        tau_law = self.torque(ref, ref_vel, ref_acc, f_meas)
+        tau = np.clip(tau_law, -self.effort, self.effort)
+        self.saturated_steps += bool(np.any(tau != tau_law))
+        self.max_abs_torque = np.maximum(self.max_abs_torque, np.abs(tau))
+        self.skel.setForces(tau)
+        self.hand.setExtForce(f_ext, np.zeros(3), False, True)
+        self.world.step()
+        self.last_torque = tau
+
+    def outputs(self):
+        world = dart.dynamics.Frame.World()
+        pos = np.array(self.hand.getWorldTransform().translation()) - self.origin
+        vel = np.array(self.hand.getLinearVelocity(world, world))
+        return np.concatenate((pos, vel, self.skel.getPositions()))
+
+
+def _input_vectors(inputs):
+    """ref_pos (task frame), ref_vel, ref_acc, ext_force, meas_force from an inputs dict."""
+    ports = ("ref_pos_{}_m", "ref_vel_{}_m_per_s", "ref_acc_{}_m_per_s2", "ext_force_{}_N", "meas_force_{}_N")
+    return [np.array([inputs.get(port.format(a), 0.0) for a in "xyz"]) for port in ports]
+
+
+def _schedule(k):
+    """Inputs at control step k: a moving reference (with velocity and acceleration), a human
+    force that is off for a while, a sensor reading part of it, and a 10 cm reference jump at
+    k = 150 that saturates the torques."""
+    t = k * H
+    force = [0.0, 0.0, 0.0] if 40 <= k < 80 else [15 * math.sin(20 * t), -10 + 30 * t, 4 * math.cos(9 * t)]
+    x = 0.02 * math.sin(8 * t) + (0.1 if k >= 150 else 0.0)
+    return {"ref_pos_x_m": x, "ref_pos_y_m": 0.5 + 0.01 * t, "ref_pos_z_m": 0.0,
+            "ref_vel_x_m_per_s": 0.16 * math.cos(8 * t), "ref_vel_y_m_per_s": 0.01,
+            "ref_acc_x_m_per_s2": -1.28 * math.sin(8 * t), "ref_acc_z_m_per_s2": 0.05,
+            **{f"ext_force_{a}_N": v for a, v in zip("xyz", force)},
+            **{f"meas_force_{a}_N": 0.8 * v for a, v in zip("xyz", force)}}
+
+
+@pytest.mark.parametrize("mode", ["tracking", "compliant"])
+def test_optimised_law_reproduces_a_straightforward_implementation(mode):
+    """200 control steps: 100 communication steps of 1 ms, then 10 of 10 ms (inputs held)."""
+    r = make(mode=mode, stiffness_xy_N_per_m=1500.0)
+    ref = ReferenceImpedance(r)
+    out_keys = DartSawyer.description.output_names
+    k = 0
+    for h, n in [(H, 1)] * 100 + [(10 * H, 10)] * 10:
+        inputs = _schedule(k)
+        r.set_inputs(inputs)
+        out = r.get_outputs()
+        np.testing.assert_allclose([out[name] for name in out_keys], ref.outputs(), rtol=0, atol=1e-9)
+        if k in (0, 150):  # the public query too (base-frame reference)
+            ref_pos, ref_vel, ref_acc, _, f_meas = _input_vectors(inputs)
+            np.testing.assert_allclose(r.control_torque(ref_pos + r.origin, ref_vel, ref_acc, f_meas),
+                                       ref.torque(ref_pos, ref_vel, ref_acc, f_meas), rtol=0, atol=1e-9)
+        r.do_step(r.t, h)
+        for _ in range(n):
+            ref.step(inputs)
+        k += n
+        np.testing.assert_allclose(r.last_torque, ref.last_torque, rtol=0, atol=1e-9)
+    out = r.get_outputs()
+    np.testing.assert_allclose([out[name] for name in out_keys], ref.outputs(), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.max_abs_torque, ref.max_abs_torque, rtol=0, atol=1e-9)
+    assert r.saturated_steps == ref.saturated_steps > 0

@@ -36,6 +36,7 @@ from typing import Mapping
 
 import dartpy as dart
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from ..errors import ComponentError, ConfigError
 from .protocol import Component, ComponentDescription, Port
@@ -63,6 +64,12 @@ _OUTPUTS = (
     *(Port(f"vel_{a}_m_per_s", "m/s", f"hand velocity {a}") for a in _AXES),
     *(Port(f"q_{j}_rad", "rad", f"joint {j} angle") for j in JOINT_NAMES),
 )
+#: Port names in order. The inputs are read as one vector in this order (ref_pos 0:3,
+#: ref_vel 3:6, ref_acc 6:9, ext_force 9:12, meas_force 12:15), which ``DartSawyer._inputs``
+#: keeps (a dict built in this order whose values are only replaced); the outputs are built
+#: from one list.
+_INPUT_NAMES = tuple(port.name for port in _INPUTS)
+_OUTPUT_NAMES = tuple(port.name for port in _OUTPUTS)
 
 
 def orientation_error(rot_desired: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -154,7 +161,38 @@ class DartSawyer(Component):
         self.rot_start = self.model.hand_rotation(self.q_start)  # pointing down, held
         self.effort_limits = self.model.effort_limits.copy()
         self._inputs = {port.name: port.start for port in _INPUTS}
+        self._inputs_complete = False  # set once every required input has a value
         self._world = None
+        self._setup_law_constants()
+
+    def _setup_law_constants(self) -> None:
+        """Constant matrices of the control law, precomputed for :meth:`_law`.
+
+        The law works in DART's row order for 6-D task quantities (angular rows 0:3, linear
+        rows 3:6), so the Jacobians need no reordering; ``tau`` does not depend on the order.
+        """
+        kp, kv, (ko_p, ko_d), (kn_p, kn_d) = self.kp, self.kv, self.ko, self.kn
+
+        # The pose terms [ko_p e_R; -K_p p] are linear in the entries of the hand's 4x4 world
+        # transform T (e_R is linear in its rotation block for the fixed rot_start): tabulate
+        # them once as a 6x16 matrix acting on T flattened column-major (one matvec per step).
+        def pose_terms(t4):
+            return np.concatenate((ko_p * orientation_error(self.rot_start, t4[:3, :3]), -kp * t4[:3, 3]))
+
+        self._pose_gain = np.column_stack([pose_terms(e.reshape(4, 4, order="F")) for e in np.eye(16)])
+        self._rate_gain = np.concatenate((np.full(3, ko_d), kv))  # times J dq = [omega; v]
+        self._posture_offset = kn_p * self.q_start  # x = kn_p (q_0 - q) - kn_d dq, tau_0 = M x
+        self._kn_p, self._kn_d = np.full(7, kn_p), np.full(7, kn_d)
+        # The 15 inputs (``_INPUT_NAMES`` order) -> [c; f] (two 6-vectors, DART row order):
+        # c = [0; K_p p_r + K_v v_r] (the reference part of -K_v e' - K_p e, p_r in the base
+        # frame) and f = [0; F_h,meas] in tracking mode, else 0.
+        m = np.zeros((12, 15))
+        m[3:6, 0:3], m[3:6, 3:6] = np.diag(kp), np.diag(kv)
+        if self.mode == "tracking":
+            m[9:12, 12:15] = np.eye(3)
+        self._input_map = m
+        self._input_offset = np.zeros(12)
+        self._input_offset[3:6] = kp * self.origin
 
     # -- parameters ----------------------------------------------------------------------
     def _validate(self, given: Mapping[str, object]) -> dict:
@@ -219,25 +257,33 @@ class DartSawyer(Component):
         self.sim = SawyerModel(skeleton=skel)  # current-state queries on the simulated arm
         self._skel, self._hand = skel, skel.getBodyNode("right_hand")
         self._frame = dart.dynamics.Frame.World()
+        hand = self._hand
+        # Bound dartpy methods used every control step (one tuple unpack instead of many
+        # attribute lookups per step).
+        self._state_calls = (skel.getPositions, skel.getVelocities, hand.getJacobian, hand.getTransform,
+                             self._frame)
+        self._dynamics_calls = (skel.getInvMassMatrix, hand.getJacobianClassicDeriv, skel.setAccelerations,
+                                skel.computeInverseDynamics, skel.getForces, self._frame)
+        self._zero3 = np.zeros(3)
+        self._state = self._read_state()
         self.t = t0
         self.last_torque = np.array(self.model.gravity(self.q_start))
         self.max_abs_torque = np.zeros(7)
         self.saturated_steps = 0
 
     def set_inputs(self, values: Mapping[str, float]) -> None:
+        inputs = self._inputs
         for key, value in values.items():
-            if key not in self._inputs:
-                raise ComponentError(self.name, None, f"unknown input '{key}'; inputs: {', '.join(self._inputs)}")
-            self._inputs[key] = float(value)
+            if key not in inputs:
+                raise ComponentError(self.name, None, f"unknown input '{key}'; inputs: {', '.join(inputs)}")
+            inputs[key] = float(value)
 
     def get_outputs(self) -> dict[str, float]:
         self._require_initialized()
-        pos = self.sim.hand_position() - self.origin
-        vel = np.array(self._hand.getLinearVelocity(self._frame, self._frame))
-        out = {f"pos_{a}_m": float(pos[i]) for i, a in enumerate(_AXES)}
-        out.update({f"vel_{a}_m_per_s": float(vel[i]) for i, a in enumerate(_AXES)})
-        out.update({f"q_{j}_rad": float(v) for j, v in zip(JOINT_NAMES, self._skel.getPositions())})
-        return out
+        q, dq, jac, pose = self._state
+        pos = pose[:3, 3] - self.origin
+        vel = jac[3:].dot(dq)  # J_v dq: the hand's linear velocity (= getLinearVelocity(World, World))
+        return dict(zip(_OUTPUT_NAMES, [*pos.tolist(), *vel.tolist(), *q.tolist()]))
 
     def do_step(self, t: float, h: float) -> None:
         """Run ``round(h / control_period_s)`` DART steps; ``h`` must be a multiple of the period."""
@@ -246,26 +292,37 @@ class DartSawyer(Component):
         if n < 1 or abs(n * self.period - h) > 1e-9 * max(1.0, h):
             raise ComponentError(self.name, t, f"communication step h = {h!r} s is not a positive "
                                  f"multiple of control_period_s = {self.period!r} s")
-        missing = [k for k, v in self._inputs.items() if v is None]
-        if missing:
-            raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
         u = self._inputs
-        ref = np.array([u[f"ref_pos_{a}_m"] for a in _AXES]) + self.origin
-        ref_vel = np.array([u[f"ref_vel_{a}_m_per_s"] for a in _AXES])
-        ref_acc = np.array([u[f"ref_acc_{a}_m_per_s2"] for a in _AXES])
-        f_ext = np.array([u[f"ext_force_{a}_N"] for a in _AXES])
-        f_meas = np.array([u[f"meas_force_{a}_N"] for a in _AXES])
+        if not self._inputs_complete:  # inputs never go back to None once set
+            missing = [k for k, v in u.items() if v is None]
+            if missing:
+                raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
+            self._inputs_complete = True
+        c, acc, f, f_ext = self._law_inputs(np.fromiter(u.values(), float, 15))  # u in _INPUT_NAMES order
+        # World.step clears the external forces, so a zero force needs no setExtForce call.
+        apply_force = u["ext_force_x_N"] != 0.0 or u["ext_force_y_N"] != 0.0 or u["ext_force_z_N"] != 0.0
+        set_forces, set_ext_force, step = self._skel.setForces, self._hand.setExtForce, self._world.step
+        law, read_state, limits, zero3 = self._law, self._read_state, self.effort_limits, self._zero3
+        state = self._state
         for _ in range(n):
-            tau_law = self.control_torque(ref, ref_vel, ref_acc, f_meas)
-            tau = np.clip(tau_law, -self.effort_limits, self.effort_limits)
-            self.saturated_steps += bool(np.any(tau != tau_law))
-            self._skel.setForces(tau)
-            self._hand.setExtForce(f_ext, np.zeros(3), False, True)  # world-frame force at the hand origin
-            self._world.step()
+            tau = law(state, c, acc, f)
+            abs_tau = np.abs(tau)
+            # np.clip(tau, -limits, limits) != tau exactly when this count is < 7 (NaN included);
+            # the count is cheaper than clipping and comparing every step.
+            if np.count_nonzero(abs_tau <= limits) != 7:
+                tau = np.clip(tau, -limits, limits)
+                abs_tau = np.abs(tau)
+                self.saturated_steps += 1
+            set_forces(tau)
+            if apply_force:
+                set_ext_force(f_ext, zero3, False, True)  # world-frame force at the hand origin
+            step()
+            state = read_state()
             self.last_torque = tau
-            self.max_abs_torque = np.maximum(self.max_abs_torque, np.abs(tau))
+            self.max_abs_torque = np.maximum(self.max_abs_torque, abs_tau)
+        self._state = state
         self.t = t + h
-        if not np.all(np.isfinite(self._skel.getPositions())):
+        if np.count_nonzero(np.isfinite(state[0])) != 7:
             raise ComponentError(self.name, self.t, "DART state is not finite (simulation diverged)")
 
     def terminate(self) -> None:
@@ -274,26 +331,59 @@ class DartSawyer(Component):
     # -- control law (module docstring, Eq. 3) -------------------------------------------
     def control_torque(self, ref, ref_vel, ref_acc, f_meas) -> np.ndarray:
         """Unclipped joint torques of the impedance law at the current state (base frame)."""
-        s, hand = self._skel, self._hand
-        q, dq = s.getPositions(), s.getVelocities()
-        m, m_inv = s.getMassMatrix(), s.getInvMassMatrix()
-        jac_dart = hand.getWorldJacobian(np.zeros(3))  # rows: angular (3), linear (3)
-        jac = np.vstack((jac_dart[3:], jac_dart[:3]))  # rows: linear, angular
-        bias = hand.getJacobianClassicDeriv(self._frame) @ dq
-        bias = np.concatenate((bias[3:], bias[:3]))  # dJ dq, linear then angular
-        jv = jac[:3]
-        pose = hand.getWorldTransform()
-        e = pose.translation() - ref
-        de = jv @ dq - ref_vel
-        a_pos = ref_acc + jv @ m_inv @ jv.T @ (-self.kv * de - self.kp * e)  # Lambda^-1 (...)
-        a_rot = self.ko[0] * orientation_error(self.rot_start, pose.rotation()) - self.ko[1] * (jac[3:] @ dq)
-        tau0 = m @ (self.kn[0] * (self.q_start - q) - self.kn[1] * dq)
-        a6 = np.concatenate((a_pos, a_rot)) - bias - jac @ m_inv @ tau0
-        lam6 = np.linalg.inv(jac @ m_inv @ jac.T)
-        tau = jac.T @ (lam6 @ a6) + tau0 + s.getCoriolisAndGravityForces()
-        if self.mode == "tracking":
-            tau -= jv.T @ f_meas
-        return tau
+        values = np.concatenate((np.asarray(ref, float) - self.origin, ref_vel, ref_acc, self._zero3, f_meas))
+        return self._law(self._state, *self._law_inputs(values)[:3])
+
+    def _read_state(self) -> tuple:
+        """(q, dq, J, T) of the simulated arm, read once after every DART step.
+
+        ``J``: 6x7 Jacobian of the hand origin in the world frame, rows angular then linear
+        (DART's order); ``T``: the hand's 4x4 world transform. Shared by the next control step
+        and :meth:`get_outputs`: the simulated state only changes in ``World.step`` (nothing
+        else may set the simulated skeleton's positions or velocities).
+        """
+        positions, velocities, jacobian, transform, world = self._state_calls
+        return positions(), velocities(), jacobian(world), transform().matrix()
+
+    def _law_inputs(self, values: np.ndarray):
+        """(c, a_r, f, F_ext) held over a communication step, from the 15 input values."""
+        v = self._input_map.dot(values) + self._input_offset
+        return v[0:6], values[6:9], v[6:12], values[9:12]
+
+    def _law(self, state, c, acc, f) -> np.ndarray:
+        """The law of the module docstring, rearranged for speed (same math).
+
+        6-D quantities in DART's row order (angular, linear); ``state`` from
+        :meth:`_read_state`; ``c``, ``acc`` (= a_r), ``f`` from :meth:`_law_inputs`. With
+        ``A = J M^-1 J^T`` (= Lambda6^-1; its linear block is Lambda^-1)::
+
+            r     = [ko_p e_R - ko_d omega;  c - K_v v - K_p p]   (= [a_o; -K_v e' - K_p e])
+            r_lin <- A_lin r_lin + a_r                             (a_p)
+            x     = kn_p (q_0 - q) - kn_d dq,  tau_0 = M x,  so J M^-1 tau_0 = J x
+            tau   = J^T (A^-1 (r - dJ dq - J x) - f) + [M x + c(q, dq) + g(q)]
+
+        The bracket is DART's inverse dynamics at ddq = x (one recursive pass instead of
+        getMassMatrix, a product and getCoriolisAndGravityForces); it writes the skeleton's
+        accelerations and forces, which the next ``setForces`` and ``World.step`` overwrite.
+        Small-matrix tricks: ``ndarray.dot`` (less call overhead than ``@``), gains as arrays
+        (array * array is cheaper than float * array), and LAPACK's Cholesky solve ``dposv``
+        called directly (~1 us; np.linalg.inv/solve cost ~5 us each on these sizes).
+        """
+        q, dq, jac, pose = state
+        inv_mass, jacobian_deriv, set_accelerations, inverse_dynamics, forces, world = self._dynamics_calls
+        jac_t = jac.T
+        a = jac.dot(inv_mass()).dot(jac_t)
+        r = self._pose_gain.dot(pose.ravel("F")) - self._rate_gain * jac.dot(dq) + c
+        r_lin = r[3:]
+        np.add(a[3:, 3:].dot(r_lin), acc, out=r_lin)  # r_lin <- Lambda^-1 r_lin + a_r, in place
+        x = self._posture_offset - self._kn_p * q - self._kn_d * dq
+        rhs = r - jacobian_deriv(world).dot(dq) - jac.dot(x)
+        _, y, info = dposv(a, rhs)  # A is symmetric positive definite
+        if info != 0:  # not numerically positive definite (J singular): LU, as the plain inv did
+            y = np.linalg.solve(a, rhs)
+        set_accelerations(x)
+        inverse_dynamics(False, False, False)  # no external, damping or spring forces
+        return jac_t.dot(y - f) + forces()
 
     # -- queries (thin wrappers over the dartpy skeleton API) ----------------------------
     def _query(self, q):
