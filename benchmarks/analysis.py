@@ -106,6 +106,18 @@ def main(argv=None) -> int:
               f"{_f(m['critical_sensor_delay_stiff_arm_s'])} s)")
     print(f"report: {out_dir}")
     print(f"BENCHMARK analysis: analyze() = {t_an:.3f} s (best of {a.repeat})")
+
+    # the full command on the experiment scenario, as a user runs it (process start included)
+    import subprocess
+    import sys
+    import time
+
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "analyze", "paper-experiment", "--out", tmp],
+                       check=True, capture_output=True)
+        full = time.perf_counter() - start
+    print(f"BENCHMARK analysis: `wpl-mbd analyze paper-experiment` = {full:.2f} s (whole command, one run)")
     return 0
 
 

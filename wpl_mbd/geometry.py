@@ -71,6 +71,40 @@ class SinusoidPath:
         s = (a + b) / 2.0
         return np.array([s, off + amp * math.sin(om * s + ph), zp])
 
+    def distances(self, points: np.ndarray, candidates: int = 64, refinements: int = 30) -> np.ndarray:
+        """Distance (m) of each point (n, 3) to the curve, vectorised.
+
+        The nearest s lies within |s - x| <= d0, d0 the distance to the point at the same x (an
+        upper bound), so ``candidates`` samples of that window and a golden-section refinement
+        around the best of them find it (to ~1e-9 m for paths of this kind)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+        dz2 = (z - self.plane_z_m) ** 2
+        lo_s, hi_s = self.x_start_m, self.x_end_m
+
+        def d2(s):
+            return (s - x[:, None] if s.ndim == 2 else s - x) ** 2 + (self.y(s) - (y[:, None] if s.ndim == 2 else y)) ** 2
+
+        xc = np.clip(x, lo_s, hi_s)
+        d0 = np.sqrt((xc - x) ** 2 + (self.y(xc) - y) ** 2)
+        lo, hi = np.clip(x - d0, lo_s, hi_s), np.clip(x + d0, lo_s, hi_s)
+        grid = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, candidates)[None, :]
+        j = np.argmin(d2(grid), axis=1)
+        step = (hi - lo) / (candidates - 1)
+        a = np.maximum(grid[np.arange(len(x)), j] - step, lo)
+        b = np.minimum(grid[np.arange(len(x)), j] + step, hi)
+        c, d = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
+        fc, fd = d2(c), d2(d)
+        for _ in range(refinements):
+            left = fc < fd
+            b = np.where(left, d, b)
+            a = np.where(left, a, c)
+            c_new, d_new = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
+            c, d = np.where(left, c_new, d), np.where(left, c, d_new)
+            fc, fd = np.where(left, d2(c_new), fd), np.where(left, fc, d2(d_new))
+        best = np.minimum(np.minimum(fc, fd), d2(0.5 * (a + b)))
+        return np.sqrt(np.minimum(best, d0 * d0) + dz2)
+
     def dense(self, count: int = 20001) -> np.ndarray:
         """A dense polyline of the curve, for distance metrics."""
         return self.points(count)

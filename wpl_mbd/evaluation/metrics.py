@@ -2,32 +2,19 @@
 
 Samples of iteration t are those recorded while the controller reported ``iteration = t`` and
 ``learning = 1`` (P_0 to P_N; the return is excluded). Path error: the distance from the hand
-position to the desired path curve (nearest point of a 20001-point polyline of it).
+position to the desired path curve (its nearest point).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..geometry import SinusoidPath
 
 
 def path_errors(positions: np.ndarray, path: SinusoidPath) -> np.ndarray:
-    """Distance (m) of each position (n, 3) to the desired path (to ~1e-9 m)."""
-    dense = path.dense(20001)
-    tree = cKDTree(dense)
-    _, idx = tree.query(positions)
-    # refine on the two neighbouring segments of the nearest vertex
-    best = np.linalg.norm(positions - dense[idx], axis=1)
-    for shift in (-1, 0):
-        a = dense[np.clip(idx + shift, 0, len(dense) - 2)]
-        b = dense[np.clip(idx + shift + 1, 0, len(dense) - 1)]
-        ab = b - a
-        den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
-        u = np.clip(np.einsum("ij,ij->i", positions - a, ab) / den, 0.0, 1.0)
-        best = np.minimum(best, np.linalg.norm(positions - (a + u[:, None] * ab), axis=1))
-    return best
+    """Distance (m) of each position (n, 3) to the desired path curve."""
+    return path.distances(positions)
 
 
 def iteration_metrics(run, path: SinusoidPath) -> list[dict]:
