@@ -23,7 +23,8 @@ def _iteration_samples(run, iteration: int):
 def fig4_paths(runs: dict, path, out: Path) -> Path:
     """Fig. 4: the actual path of each iteration, per method, against the desired path."""
     desired = path.dense(2001)
-    fig = Figure(figsize=(7, 2.6 * len(runs)))
+    height = 2.6 * len(runs) + 0.4
+    fig = Figure(figsize=(7, height))
     axes = fig.subplots(len(runs), 1, sharex=True, squeeze=False)
     for ax, (name, run) in zip(axes[:, 0], runs.items()):
         n = len(run.records)
@@ -36,7 +37,7 @@ def fig4_paths(runs: dict, path, out: Path) -> Path:
         ax.set_ylabel("y (m)")
     axes[-1, 0].set_xlabel("x (m)")
     axes[0, 0].legend(fontsize=6, ncol=3, loc="upper right")
-    fig.subplots_adjust(left=0.11, right=0.98, top=0.96, bottom=0.06, hspace=0.35)
+    fig.subplots_adjust(left=0.11, right=0.98, top=1 - 0.35 / height, bottom=0.5 / height, hspace=0.35)
     fig.savefig(out, dpi=120)
     return out
 
