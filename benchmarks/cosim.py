@@ -29,30 +29,30 @@ def _timed(comp, totals):
         setattr(comp, method, wrapper)
 
 
-def bench_experiment(seconds: float) -> None:
+def _run(seconds: float, timed: bool):
+    """Wall time of ``seconds`` of paper-experiment (and the per-component totals if ``timed``)."""
     from wpl_mbd.cosim import Master
     from wpl_mbd.systems import load_system
 
     built = load_system(ROOT / "models" / "systems" / "paper-experiment.toml")
     h = built.spec.system.step_s
-    steps = int(round(seconds / h))
-    master = Master(built.system, h, record_every=built.spec.system.record_every_steps)
-    master.initialize(0.0)
-    start = time.perf_counter()
-    master.run(steps)
-    plain = time.perf_counter() - start
-    master.terminate()
-
-    built = load_system(ROOT / "models" / "systems" / "paper-experiment.toml")
     totals: dict[str, float] = defaultdict(float)
-    for comp in built.system.components.values():
-        _timed(comp, totals)
+    if timed:
+        for comp in built.system.components.values():
+            _timed(comp, totals)
     master = Master(built.system, h, record_every=built.spec.system.record_every_steps)
     master.initialize(0.0)
+    steps = int(round(seconds / h))
     start = time.perf_counter()
     master.run(steps)
     wall = time.perf_counter() - start
     master.terminate()
+    return wall, totals, steps, h
+
+
+def bench_experiment(seconds: float) -> None:
+    plain, _, steps, h = _run(seconds, timed=False)
+    wall, totals, _, _ = _run(seconds, timed=True)
     print(f"paper-experiment (DART Sawyer, msd human FMU, FT sensor FMU, controller), step {h * 1e3:g} ms, "
           f"{seconds:g} s simulated ({steps} steps)")
     print(f"  real-time factor: {seconds / plain:.1f}x  ({plain / steps * 1e6:.1f} us per step)")
