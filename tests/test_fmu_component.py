@@ -350,7 +350,8 @@ def test_descriptions_of_the_wpl_fmus():
                                                                                             ("vel", "m_per_s"))}
     assert msd.input("learning").start == 1.0 and msd.input("vel_x_m_per_s").unit == "m/s"
     assert {p.name: p.unit for p in msd.parameters}["damping_N_s_per_m"] == "N.s/m"
-    assert describe_fmu(ensure_fmu("msd_human_delayed")).feedthrough == frozenset()
+    # the contact force uses the current robot inputs (only the perceived robot is delayed)
+    assert describe_fmu(ensure_fmu("msd_human_delayed")).feedthrough == msd.feedthrough
     sensor = describe_fmu(ensure_fmu("ft_sensor"))
     assert sensor.feedthrough == frozenset() and sensor.input_names == tuple(force)
     assert {p.name: p.unit for p in sensor.parameters}["sample_rate_Hz"] == "Hz"

@@ -298,8 +298,12 @@ def test_msd_iterations_restart_with_seeded_periods_and_let_go(fmus):
     assert np.all(col["force_x_N"][2501:3001] == 0.0) and col["force_x_N"][3001] != 0.0
 
 
-def test_delayed_human_is_the_undelayed_one_fed_with_delayed_positions(fmus):
-    h, d, n = 1e-3, 0.15, 1200
+@pytest.mark.parametrize("d", [0.15, 0.0004])
+def test_delayed_human_in_time_mode_is_the_undelayed_one(fmus, d):
+    """Only the human's perception is delayed: the contact and the re-grip use the current robot
+    inputs, and in time mode the voluntary motion does not use the robot, so model (c) = model (b)
+    bit for bit, whatever the delay (also one shorter than the step), with a moving robot."""
+    h, n = 1e-3, 1200
 
     def robot(t):
         t = max(t, 0.0)
@@ -307,11 +311,11 @@ def test_delayed_human_is_the_undelayed_one_fed_with_delayed_positions(fmus):
                 "vel_x_m_per_s": 0.1, "vel_y_m_per_s": 0.09 * math.cos(3 * t), "vel_z_m_per_s": 0.01}
 
     params = {"period_s": 1.0, "period_spread": 0.0}
-    names = ["force_x_N", "force_y_N", "force_z_N"]
+    names = ["force_x_N", "force_y_N", "force_z_N", "voluntary_x_m", "voluntary_y_m", "hand_x_m", "hand_y_m"]
     delayed = run(str(fmus["msd_human_delayed"]), {**params, "reaction_delay_s": d}, robot, names, n, h)
-    shifted = run(str(fmus["msd_human"]), params, lambda t: robot(t - d), names, n, h)
-    assert np.abs(delayed).max() > 1.0
-    np.testing.assert_allclose(delayed, shifted, rtol=0, atol=1e-9)
+    undelayed = run(str(fmus["msd_human"]), params, robot, names, n, h)
+    assert np.abs(delayed[:, :3]).max() > 1.0
+    np.testing.assert_array_equal(delayed, undelayed)
 
 
 # ----------------------------------------------------------------------------- ft_sensor

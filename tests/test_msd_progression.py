@@ -103,28 +103,36 @@ def test_unknown_progression_mode_is_an_error(mode):
     c.terminate()
 
 
-def test_feedthrough_stays_per_axis_in_follow_mode():
+@pytest.mark.parametrize("name", ["msd_human", "msd_human_delayed"])
+def test_feedthrough_stays_per_axis_in_follow_mode(name):
     """In follow mode X_v depends on pos_x, vel_x, but X_v only drives the hand state (integrated in
     fmi2DoStep); the force at a communication point is K_c (x_a - X) + D_c (v_a - V) of the state and
-    the inputs of the same axis. So the declared direct feedthrough stays pos_a, vel_a -> force_a,
-    and pos_x acts on force_y from the next communication point on."""
-    assert describe_fmu(ensure_fmu("msd_human")).feedthrough == {
-        (f"{q}_{a}_{u}", f"force_{a}_N") for a in "xyz" for q, u in (("pos", "m"), ("vel", "m_per_s"))}
-    assert describe_fmu(ensure_fmu("msd_human_delayed")).feedthrough == frozenset()
+    the current inputs of the same axis (also in msd_human_delayed: the contact is not delayed). So
+    the declared direct feedthrough is pos_a, vel_a -> force_a for both, and pos_x acts on force_y
+    from the next communication point on (msd_human) or once the reaction delay has passed
+    (msd_human_delayed: X_v stays at the perceived, old x)."""
+    per_axis = {(f"{q}_{a}_{u}", f"force_{a}_N") for a in "xyz" for q, u in (("pos", "m"), ("vel", "m_per_s"))}
+    assert describe_fmu(ensure_fmu(name)).feedthrough == per_axis
+    delayed = name == "msd_human_delayed"
     x, h = -0.45, 1e-3
-    c = FmuComponent("human", "msd_human", FOLLOW)
+    c = FmuComponent("human", name, FOLLOW)
     c.set_inputs(still(x, y_d(x) + 0.02)(0.0))
     c.initialize(0.0)
-    for i in range(200):
+    for i in range(2000):  # settled: the transient is ~e^-46 (see below)
         c.do_step(i * h, h)
     before = c.get_outputs()
     c.set_inputs({"pos_x_m": x + 0.03, "vel_x_m_per_s": 0.2})  # moves X_v: y_d(x + 0.03) != y_d(x)
     after = c.get_outputs()
     assert after["force_y_N"] == before["force_y_N"] and after["force_z_N"] == before["force_z_N"]
     assert after["force_x_N"] != before["force_x_N"]  # direct: K_c (x_a - X) + D_c (v_a - V)
-    assert c.get_variables(["voluntary_y_m"])["voluntary_y_m"] == pytest.approx(y_d(x + 0.03), abs=1e-15)
-    c.do_step(200 * h, h)
-    assert abs(c.get_outputs()["force_y_N"] - before["force_y_N"]) > 1e-3  # through the hand state
+    seen_x = x if delayed else x + 0.03  # the delayed human still sees the robot at x
+    assert c.get_variables(["voluntary_y_m"])["voluntary_y_m"] == pytest.approx(y_d(seen_x), abs=1e-15)
+    c.do_step(2000 * h, h)
+    change_y = abs(c.get_outputs()["force_y_N"] - before["force_y_N"])  # through the hand state
+    if delayed:
+        assert change_y < 1e-9 and c.get_variables(["voluntary_y_m"])["voluntary_y_m"] == y_d(x)
+    else:
+        assert change_y > 1e-3
     c.terminate()
 
 
@@ -252,11 +260,13 @@ def reference_fmus(tmp_path_factory):
 
 @pytest.mark.parametrize("name", ["msd_human", "msd_human_delayed"])
 def test_time_mode_is_the_default_and_unchanged(name, reference_fmus):
-    """progression_mode 0, absent, and the model before the parameter existed: the same bits."""
+    """progression_mode 0, absent, and the model before the parameter existed: the same bits.
+    msd_human_delayed is compared with the reference msd_human: the contact no longer uses the
+    delayed robot state, and in time mode nothing else does, so model (c) = model (b) there."""
     names = FORCES + LOCALS
     default = run(name, TIME_PARAMS, time_mode_inputs, 1.2, 1e-3, names)
     explicit = run(name, {**TIME_PARAMS, "progression_mode": 0}, time_mode_inputs, 1.2, 1e-3, names)
-    reference = run(str(reference_fmus[name]), TIME_PARAMS, time_mode_inputs, 1.2, 1e-3, names)
+    reference = run(str(reference_fmus["msd_human"]), TIME_PARAMS, time_mode_inputs, 1.2, 1e-3, names)
     assert np.abs(default[:, 1:4]).max() > 1.0 and len(set(default[:, -2])) == 3  # three periods T_k
     np.testing.assert_array_equal(explicit, default)
     np.testing.assert_array_equal(reference, default)
@@ -267,20 +277,60 @@ def test_time_mode_is_the_default_and_unchanged(name, reference_fmus):
 # ----------------------------------------------------------------------------- delayed model
 
 
-def test_follow_delayed_human_is_the_undelayed_one_fed_with_delayed_inputs():
-    """The delay acts on the robot pos/vel used everywhere, X_v included: the delayed model in follow
-    mode equals msd_human fed X(t - d), V(t - d). The robot starts before x_start (clamped X_v)."""
-    h, d, t_end = 1e-3, 0.15, 1.5
+# binary-exact times, so that t - d falls exactly on a recorded communication point
+H2 = 2.0**-10
+D2 = 154 * H2  # 0.150390625 s
+
+
+def test_follow_delayed_human_with_a_still_robot_is_the_undelayed_one():
+    """A still robot is perceived where it is: with the robot held off the path, the delayed and the
+    undelayed human give the same forces (from the grip on; in particular after the delay) and the
+    same steady state F_y = -(K K_c / (K + K_c)) d."""
+    x, off = -0.45, 0.03
+    names = FORCES + LOCALS[:6]
+    delayed = run("msd_human_delayed", {**FOLLOW, "reaction_delay_s": D2}, still(x, y_d(x) + off), 2.0, H2, names)
+    undelayed = run("msd_human", FOLLOW, still(x, y_d(x) + off), 2.0, H2, names)
+    np.testing.assert_array_equal(delayed, undelayed)
+    assert delayed[-1, 2] == pytest.approx(-K_SERIES * off, rel=1e-6)
+
+
+def test_follow_delayed_human_sees_a_step_late_but_the_contact_reacts_at_once():
+    """Robot still on the path at x0 (hand at rest on the handle, F = 0), then at t0 stepped to
+    (x1, y_d(x1) + off) and held. Closed forms:
+    - the contact is not delayed: at the step instant the hand has not moved yet, so both models
+      give F = -K_c (X(t0) - X(t0^-)) at once (direct feedthrough);
+    - the perception is: the voluntary point of the delayed model is the undelayed one shifted by d,
+      X_v = path point at x0 for t < t0 + d, at x1 from t0 + d on (exactly, t - d on the grid);
+    - the forces differ while the delayed human still aims at the old point, and once the delay has
+      passed both settle to the same steady state F = (0, -(K K_c / (K + K_c)) off, 0)."""
+    x0, x1, off, t0, t_end = -0.45, -0.42, 0.02, 512 * H2, 3.0
 
     def robot(t):
-        t = max(t, 0.0)
-        return {"pos_x_m": -0.75 + 0.1 * t, "pos_y_m": 0.44 + 0.03 * math.sin(3 * t), "pos_z_m": 0.01 * t,
-                "vel_x_m_per_s": 0.1, "vel_y_m_per_s": 0.09 * math.cos(3 * t), "vel_z_m_per_s": 0.01}
+        x, y = (x0, y_d(x0)) if t < t0 else (x1, y_d(x1) + off)
+        return {"pos_x_m": x, "pos_y_m": y, "pos_z_m": Z,
+                "vel_x_m_per_s": 0.0, "vel_y_m_per_s": 0.0, "vel_z_m_per_s": 0.0}
 
     names = FORCES + LOCALS[:6]
-    delayed = run("msd_human_delayed", {**FOLLOW, "reaction_delay_s": d}, robot, t_end, h, names)
-    shifted = run("msd_human", FOLLOW, lambda t: robot(t - d), t_end, h, names)
-    assert np.abs(delayed[:, 1:4]).max() > 1.0
-    x_v = delayed[:, 4]
-    assert np.any(x_v == X0) and np.any(x_v > X0 + 0.01)  # both branches of the clamp
-    np.testing.assert_allclose(delayed, shifted, rtol=0, atol=1e-9)
+    delayed = run("msd_human_delayed", {**FOLLOW, "reaction_delay_s": D2}, robot, t_end, H2, names)
+    undelayed = run("msd_human", FOLLOW, robot, t_end, H2, names)
+    t = delayed[:, 0]
+    i0 = int(np.flatnonzero(t == t0)[0])
+    step = np.array([x1 - x0, y_d(x1) + off - y_d(x0), 0.0])
+    assert abs(step[1]) > 0.05
+    for out in (delayed, undelayed):
+        np.testing.assert_allclose(out[i0 - 1, 1:4], 0.0, rtol=0, atol=1e-6)  # at rest before the step
+        np.testing.assert_allclose(out[i0, 1:4], -KC * step, rtol=0, atol=1e-6)  # the contact at once
+    # voluntary point: the undelayed one shifted by d = 154 steps, and the closed form
+    lag = 154
+    np.testing.assert_array_equal(delayed[lag:, 4:7], undelayed[:-lag, 4:7])
+    seen_x = np.where(t < t0 + D2, x0, x1)
+    np.testing.assert_array_equal(delayed[:, 4], seen_x)
+    np.testing.assert_allclose(delayed[:, 5], [y_d(s) for s in seen_x], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(undelayed[:, 4], np.where(t < t0, x0, x1))
+    # the models differ while the delayed human aims at the old point ...
+    assert np.abs(delayed[i0 + 1:i0 + lag, 1:3] - undelayed[i0 + 1:i0 + lag, 1:3]).max() > 1.0
+    # ... and settle to the same steady state, with bounded forces all along
+    for out in (delayed, undelayed):
+        np.testing.assert_allclose(out[-1, 1:4], [0.0, -K_SERIES * off, 0.0], rtol=0, atol=1e-6)
+        assert np.abs(out[:, 1:4]).max() <= KC * np.abs(step).max() + 1e-6
+    np.testing.assert_allclose(delayed[-1, 1:], undelayed[-1, 1:], rtol=0, atol=1e-9)

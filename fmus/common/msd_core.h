@@ -19,12 +19,12 @@
  *     The hand accompanies the robot along x and pushes it laterally towards the path: with the
  *     robot still at (X_x, y_d(X_x) + d, plane_z) the steady force is -(K K_c / (K + K_c)) d on y,
  *     0 on x and z. X, V are the robot inputs held over the step (in msd_human_delayed the
- *     delayed ones), so X_v is constant over one fmi2DoStep. No period is drawn: seed,
+ *     perceived, delayed ones, see below), so X_v is constant over one fmi2DoStep. No period is drawn: seed,
  *     period_s and period_spread are unused, the state's period and the local
  *     iteration_period_s are 0; t_start / iteration_start_s still mark the last restart (grip).
  *   The dependence of the force on X through X_v goes through the hand state only (the output
  *   is the contact force of the state and the inputs at the same point), so the direct
- *   feedthrough is per axis in both modes: pos_a, vel_a -> force_a (msd_human).
+ *   feedthrough is per axis in both modes: pos_a, vel_a -> force_a (both msd humans).
  *
  * Iterations and grip (evaluated in fmi2DoStep, so they act from the next communication point):
  * the first fmi2DoStep and every change of `iteration` arm a restart; at the first step with
@@ -34,12 +34,25 @@
  * force is 0. Integration: classical RK4 with n = ceil(h / substep_s) equal substeps, robot
  * inputs held over the step.
  *
- * MSD_DELAYED: the robot position/velocity used (contact force, re-grip) are the inputs
- * delayed by reaction_delay_s: X(t - d), linear interpolation over the inputs recorded at past
- * fmi2DoStep calls, the first recorded value before that, the last one after it. The output at
- * a communication point never uses the input set at that point (it is read from the history
- * of earlier steps), so there is no direct feedthrough; for d smaller than the step the delay
- * is effectively one step. In fmi2DoStep(t, h) the record at t is used (exact for any d).
+ * MSD_DELAYED (model (c) = (b) with a human reaction delay): only the human's perception and
+ * reaction are delayed, not the physics. The contact spring-damper F_c (the output and the
+ * hand dynamics) and the re-grip (x_a = X, v_a = V) use the CURRENT robot inputs X, V, exactly
+ * as msd_human, so the direct feedthrough is the same: pos_a, vel_a -> force_a per axis. What
+ * is delayed is the robot state the human perceives, X(t - d), V(t - d) with d =
+ * reaction_delay_s: linear interpolation over the inputs recorded at past fmi2DoStep calls,
+ * the first recorded value before that, the last one after it (in fmi2DoStep(t, h) the record
+ * at t is used, exact for any d; the local voluntary_* at a communication point t reads the
+ * records of earlier steps, so for d < h it shows the point of the last step). It drives
+ *   - follow mode: the voluntary point X_v, V_v is the path point at the perceived x, X_x(t - d),
+ *     with V_v from V_x(t - d): the human steers towards where it saw the robot d earlier;
+ *   - time mode: nothing. The voluntary motion does not depend on the robot, and the arm and
+ *     contact spring-dampers stand for the passive impedance of the limb, which acts at once
+ *     (making the arm spring act on a delayed hand state is not done: it would need a dense hand
+ *     history inside the RK4 substeps and turn the passive impedance into a delayed feedback).
+ *     So in time mode model (c) equals model (b), bit for bit: the delay acts only through the
+ *     perceived robot position, which time mode does not use.
+ * A robot that does not move has the same perceived and current state, so with a still robot
+ * the two models coincide in both modes.
  */
 #include <stdint.h>
 
@@ -180,8 +193,10 @@ fmi2Status model_initialize(Instance *c) {
     return fmi2OK;
 }
 
-/* robot pos (0..2) and vel (3..5) as the human sees them at communication point t */
-static void robot_state(const Instance *c, double t, double *robot) {
+/* robot pos (0..2) and vel (3..5) as the human perceives them at communication point t (the
+ * voluntary point in follow mode only): delayed by reaction_delay_s in msd_human_delayed, else
+ * the current inputs. The contact and the re-grip use the current inputs, c->r + VR_POS_X. */
+static void perceived_robot(const Instance *c, double t, double *robot) {
 #if MSD_DELAYED
     if (c->m.history.count > 0) {
         history_read(&c->m.history, t - c->r[VR_REACTION_DELAY], robot);
@@ -194,10 +209,11 @@ static void robot_state(const Instance *c, double t, double *robot) {
 
 void model_outputs(Instance *c) {
     WplPath p = wpl_path_at(c->r + VR_PATH);
-    double robot[6], Xv[3], Vv[3];
+    const double *robot = c->r + VR_POS_X; /* current inputs: the contact is not delayed */
+    double seen[6], Xv[3], Vv[3];
     int k;
-    robot_state(c, c->time, robot);
-    voluntary(c, &p, c->time, robot, Xv, Vv);
+    perceived_robot(c, c->time, seen);
+    voluntary(c, &p, c->time, seen, Xv, Vv);
     for (k = 0; k < 3; k++) {
         c->r[VR_FORCE_X + k] = c->m.gripping ? c->r[VR_CONTACT_STIFFNESS] * (c->m.xa[k] - robot[k]) +
                                                    c->r[VR_CONTACT_DAMPING] * (c->m.va[k] - robot[3 + k])
@@ -215,7 +231,9 @@ static double acceleration(const Instance *c, double xv, double vv, double X, do
     return (c->r[VR_STIFFNESS] * (xv - x) + c->r[VR_DAMPING] * (vv - v) - contact) / c->r[VR_MASS];
 }
 
-static void integrate(Instance *c, double t, double h, const double *robot) {
+/* RK4 over [t, t + h]; robot: the current inputs (contact), seen: the perceived robot (X_v in
+ * follow mode), both held over the step */
+static void integrate(Instance *c, double t, double h, const double *robot, const double *seen) {
     WplPath p = wpl_path_at(c->r + VR_PATH);
     long n = (long)ceil(h / c->r[VR_SUBSTEP] - 1e-9), j;
     double dt;
@@ -224,9 +242,9 @@ static void integrate(Instance *c, double t, double h, const double *robot) {
     dt = h / (double)n;
     for (j = 0; j < n; j++) {
         double t0 = t + (double)j * dt, X0[3], V0[3], X1[3], V1[3], X2[3], V2[3];
-        voluntary(c, &p, t0, robot, X0, V0); /* follow mode: the same point three times (robot held) */
-        voluntary(c, &p, t0 + 0.5 * dt, robot, X1, V1);
-        voluntary(c, &p, t0 + dt, robot, X2, V2);
+        voluntary(c, &p, t0, seen, X0, V0); /* follow mode: the same point three times (robot held) */
+        voluntary(c, &p, t0 + 0.5 * dt, seen, X1, V1);
+        voluntary(c, &p, t0 + dt, seen, X2, V2);
         for (k = 0; k < 3; k++) {
             double X = robot[k], V = robot[3 + k], x = c->m.xa[k], v = c->m.va[k];
             double k1x = v, k1v = acceleration(c, X0[k], V0[k], X, V, x, v);
@@ -240,7 +258,8 @@ static void integrate(Instance *c, double t, double h, const double *robot) {
 }
 
 fmi2Status model_do_step(Instance *c, double t, double h) {
-    double robot[6];
+    const double *robot = c->r + VR_POS_X; /* current inputs: contact and re-grip */
+    double seen[6];
     long long k = iteration_input(c);
     int learning = c->r[VR_LEARNING] > 0.5, j;
 #if MSD_DELAYED
@@ -250,7 +269,7 @@ fmi2Status model_do_step(Instance *c, double t, double h) {
     }
     history_prune(&c->m.history, t - c->r[VR_REACTION_DELAY]);
 #endif
-    robot_state(c, t, robot);
+    perceived_robot(c, t, seen);
     if (!c->m.started || k != c->m.iteration) {
         c->m.started = 1;
         c->m.iteration = k;
@@ -275,7 +294,7 @@ fmi2Status model_do_step(Instance *c, double t, double h) {
         }
         c->m.gripping = 1;
     }
-    if (c->m.gripping) integrate(c, t, h, robot);
+    if (c->m.gripping) integrate(c, t, h, robot, seen);
     return fmi2OK;
 }
 

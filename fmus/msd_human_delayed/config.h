@@ -38,7 +38,7 @@ typedef struct {
     double t_start, period; /* start time and duration T_k of the voluntary motion (T_k: time
                                mode only; 0 in follow mode, where no period is drawn) */
 #if MSD_DELAYED
-    History history;       /* robot pos (3) and vel (3) at communication points */
+    History history;       /* robot pos (3) and vel (3) at communication points (perceived robot) */
 #endif
 } ModelData;
 

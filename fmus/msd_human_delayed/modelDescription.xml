@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="msd_human_delayed" guid="{aca0defa-ed7d-415f-adad-abce730b088c}"
-  description="Mass-spring-damper human arm with voluntary motion along the desired path (progression_mode 0: minimum-jerk in time; 1: following the robot's x) and a reaction delay: the model uses the robot position/velocity delayed by reaction_delay_s, read from the inputs of earlier steps, so no output depends on the inputs set at the same communication point (no direct feedthrough; a delay shorter than the step acts as one step)"
+  description="Mass-spring-damper human arm with voluntary motion along the desired path (progression_mode 0: minimum-jerk in time; 1: following the robot's x) and a human reaction delay: the human perceives the robot position/velocity delayed by reaction_delay_s, which moves the voluntary point in follow mode (progression_mode 1); the hand-handle contact and the re-grip use the current robot inputs (direct feedthrough pos_a, vel_a -> force_a per axis, as msd_human). In time mode (progression_mode 0) the voluntary motion does not use the robot, so the model equals msd_human"
   author="wpl-mbd" version="0.1.0" generationTool="wpl-mbd (hand-written C)"
   variableNamingConvention="flat" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="msd_human_delayed" needsExecutionTool="false"
@@ -110,7 +110,7 @@
       <Real unit="s" start="0.0001"/>
     </ScalarVariable>
     <!-- 20 --><ScalarVariable name="reaction_delay_s" valueReference="19" causality="parameter" variability="fixed" initial="exact"
-      description="human reaction delay applied to the robot position/velocity inputs">
+      description="d, human reaction delay: the voluntary point in follow mode uses the robot position/velocity at t - d (the contact force uses the current ones); no effect in time mode">
       <Real unit="s" start="0.15"/>
     </ScalarVariable>
     <!-- 21 --><ScalarVariable name="path_amplitude_m" valueReference="20" causality="parameter" variability="fixed" initial="exact"
@@ -178,15 +178,17 @@
       <Integer start="0"/>
     </ScalarVariable>
     <!-- 37 --><ScalarVariable name="progression_mode" valueReference="1" causality="parameter" variability="fixed" initial="exact"
-      description="0 = time: X_v is a minimum-jerk traversal of the path in time (duration T_k); 1 = follow: X_v = (c, y_d(c), plane_z), c = clamp(robot x, x_start, x_end), V_v = (V_x, y_d'(c) V_x, 0) inside, 0 where clamped (robot pos/vel delayed by reaction_delay_s)">
+      description="0 = time: X_v is a minimum-jerk traversal of the path in time (duration T_k); 1 = follow: X_v = (c, y_d(c), plane_z), c = clamp(robot x, x_start, x_end), V_v = (V_x, y_d'(c) V_x, 0) inside, 0 where clamped (robot pos/vel as perceived, delayed by reaction_delay_s)">
       <Integer start="0"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>
+    <!-- direct feedthrough per axis in both progression modes: the contact force uses the current robot
+         pos/vel; the delayed (perceived) robot state moves X_v, which acts on the hand state only -->
     <Outputs>
-      <Unknown index="9" dependencies=""/>
-      <Unknown index="10" dependencies=""/>
-      <Unknown index="11" dependencies=""/>
+      <Unknown index="9" dependencies="1 4"/>
+      <Unknown index="10" dependencies="2 5"/>
+      <Unknown index="11" dependencies="3 6"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="9"/>
