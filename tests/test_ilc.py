@@ -66,3 +66,17 @@ def test_no_learning_keeps_the_reference(paper_sim):
     run = run_method(with_changes(paper_sim, scenario__iterations=2), "none")
     assert np.array_equal(run.records[1].summary.waypoints, run.records[0].summary.waypoints)
     assert run.records[0].summary.waypoints_added == 0
+
+
+@pytest.mark.parametrize("lam,k,rho", [(0.015, 10.0, 0.85), (0.25, 10.0, 1.5), (0.1, 20.0, 1.0)])
+def test_ilc_contraction_scalar_is_abs_one_minus_lambda_k(lam, k, rho):
+    from wpl_mbd.learning.ilc import ilc_contraction
+
+    assert ilc_contraction(lam, k) == pytest.approx(rho)
+
+
+def test_ilc_contraction_of_a_coupled_stiffness_is_the_spectral_radius():
+    from wpl_mbd.learning.ilc import ilc_contraction
+
+    k = np.array([[10.0, 6.0], [6.0, 10.0]])  # eigenvalues 4 and 16
+    assert ilc_contraction(0.1, k) == pytest.approx(max(abs(1 - 0.4), abs(1 - 1.6)))

@@ -24,15 +24,18 @@ def warn_if_divergent(scenario, method: str, stiffness_N_per_m: float | None = N
     """Print a loud warning before a run whose ILC the analysis shows does not converge."""
     if method not in ("proposed", "ilc"):
         return False
-    from .analysis.report import check_convergence
+    from .learning.ilc import ilc_contraction
 
     lam = scenario.ilc.learning_rate_m_per_N if method == "proposed" else scenario.spatial_ilc.learning_rate_m_per_N
     k = stiffness_N_per_m or scenario.human.stiffness_N_per_m
-    converges, _, message = check_convergence(lam, k)
-    if not converges:
+    rho = ilc_contraction(lam, k)
+    if rho >= 1.0:
         bar = "!" * 78
-        print(f"{bar}\nWARNING ({method}): {message}\n{bar}", file=sys.stderr)
-    return not converges
+        print(f"{bar}\nWARNING ({method}): ILC DOES NOT CONVERGE: rho(I - lambda K_h) = {rho:.6g} >= 1 "
+              f"(lambda K_h = {lam * k:.6g}; admissible 0 < lambda < {2 / k:.6g} m/N for K_h = {k:.6g} N/m); "
+              f"the waypoint error grows every iteration (wpl-mbd analyze gives the full analysis)\n{bar}",
+              file=sys.stderr)
+    return rho >= 1.0
 
 
 def _report(metrics: dict, out: Path) -> int:
