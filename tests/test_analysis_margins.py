@@ -167,3 +167,27 @@ def test_analyze_divergent_report_is_loud(tmp_path):
     assert res["lambda_range"][1] == pytest.approx(2 / np.linalg.eigvalsh([[10.0, 2.0], [2.0, 8.0]])[-1])
     data = json.loads((tmp_path / "analysis.json").read_text())
     assert data["noise_floor"]["rms_norm_m"] == "inf"
+
+
+def test_phase_margin_of_a_stable_loop_with_positive_phase_at_crossover_is_the_lag_a_delay_must_add():
+    # L = Z_h Y = (1.5 s^2 + 15 s + 200) / (s^2 + 60 s + 500): |L| rises from 0.4 to 1.5 and the
+    # phase at the crossover is positive, so the lag a delay must add to reach -180 deg exceeds 180 deg
+    import control as ct
+    from scipy.optimize import brentq
+
+    from wpl_mbd.analysis.margins import loop_margins
+
+    num, den = [1.5, 15.0, 200.0], [1.0, 60.0, 500.0]
+    L = ct.tf(num, den)
+
+    def resp(w):
+        s = 1j * w
+        return np.polyval(num, s) / np.polyval(den, s)
+
+    wc = brentq(lambda w: abs(resp(w)) - 1.0, 1e-3, 1e4)
+    pm = (180.0 + np.degrees(np.angle(resp(wc)))) % 360.0
+    m = loop_margins(L)
+    assert m.closed_loop_stable and pm > 180.0
+    assert m.phase_margin_deg == pytest.approx(pm, abs=1e-6)
+    assert m.gain_crossover_rad_s == pytest.approx(wc, rel=1e-6)
+    assert m.delay_margin_s == pytest.approx(np.radians(pm) / wc, rel=1e-6)

@@ -347,8 +347,12 @@ def loop_margins(L: ct.TransferFunction) -> Margins:
     stable = _is_stable(poles_cl)
     if wgc:
         ang = np.array([np.angle(_resp(L, np.array([x]))[0], deg=True) for x in wgc])
-        pms = np.remainder(ang, 360.0) - 180.0
-        i = int(np.argmin(np.abs(pms)))
+        if stable:  # the phase lag a delay must add to reach -180 deg: in [0, 360)
+            pms = np.remainder(ang + 180.0, 360.0)
+            i = int(np.argmin(pms))
+        else:  # the usual signed margin, negative for an unstable loop
+            pms = np.remainder(ang, 360.0) - 180.0
+            i = int(np.argmin(np.abs(pms)))
         pm, w_gc = float(pms[i]), float(wgc[i])
         lags = np.remainder(pms, 360.0) * math.pi / 180.0
         dm = float(np.min(lags / np.array(wgc))) if stable else 0.0
