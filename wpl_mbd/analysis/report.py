@@ -625,7 +625,10 @@ def _markdown(p: AnalysisParams, r: dict, mres: sym.MatrixILCResult, sensor: mg.
             f"{_fmt(m['critical_sensor_delay_stiff_arm_s'])} | "
             f"{_fmt(m['critical_human_stiffness_N_per_m'])} |")
     add("")
-    add("inf = no crossover (e.g. |L| < 1 at all frequencies gives infinite phase and delay margins); "
+    add("The phase margin of a stable loop is the phase lag a pure delay must add at the gain crossover to "
+        "reach -180 deg (0 to 360 deg; above 180 deg when the phase there is positive, as for a human "
+        "impedance heavier than the robot's); it is negative only for an unstable loop. "
+        "inf = no crossover (e.g. |L| < 1 at all frequencies gives infinite phase and delay margins); "
         "in analysis.json infinite values are the string \"inf\". Critical values are searched up to 0.5 s and 1e5 N/m.\n")
     add("## Figures\n")
     for f in r["figures"]:
