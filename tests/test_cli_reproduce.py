@@ -33,7 +33,12 @@ def test_reproduce_writes_metrics_timeseries_figures_and_comparison(reproduced):
     for fig in ("fig4-paths.png", "fig5a-force-function.png", "fig5b-force-iteration3.png"):
         assert (reproduced / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = (reproduced / "comparison.md").read_text()
-    assert "| iterations to converge, proposed | 3 |" in text and "max force in iteration 3" in text
+    ours = json.loads((reproduced / "metrics.json").read_text())["methods"]
+    for name, paper in (("proposed", 3), ("adam", 5), ("ilc", 7)):
+        k = ours[name]["iterations_to_converge"]
+        assert f"| iterations to converge, {name} | {paper} | {k} |" in text
+    f3 = ours["proposed"]["iterations"][2]["max_force_N"]
+    assert f"| max force in iteration 3, proposed | < 1 N | {f3:.3f} N | | holds |" in text
 
 
 def test_reproduction_shows_the_papers_force_claims(reproduced):

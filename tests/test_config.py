@@ -59,7 +59,7 @@ def test_missing_key_is_named(tmp_path):
     path = write_variant(tmp_path, "replan_radius_m = 0.002       # R (Table I)\n", "")
     with pytest.raises(ConfigError) as info:
         load_scenario(path)
-    assert str(info.value) == f"{path}: learning.replan_radius_m = None: missing: this key is required (every parameter is explicit)"
+    assert str(info.value) == f"{path}: learning.replan_radius_m: missing: this key is required (every parameter is explicit)"
 
 
 def test_bad_choice_names_the_allowed_values(tmp_path):
@@ -82,7 +82,7 @@ def test_wrong_type_and_bad_syntax(tmp_path):
     with pytest.raises(ConfigError, match=r"waypoints.count = 'many': Input should be a valid integer"):
         load_scenario(path)
     path.write_text("[scenario\nname = 1")
-    with pytest.raises(ConfigError, match=r"<syntax> = None: not valid TOML"):
+    with pytest.raises(ConfigError, match=r"bad.toml: not valid TOML: .*line 1"):
         load_scenario(path)
 
 

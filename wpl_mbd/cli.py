@@ -240,8 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "iterations", None) is not None and args.iterations < 1:
-        parser.error(f"--iterations = {args.iterations}: must be >= 1")
+    if getattr(args, "iterations", None) is not None and not 1 <= args.iterations <= 1000:
+        parser.error(f"--iterations = {args.iterations}: must be in [1, 1000]")
     try:
         return args.func(args)
     except WplError as exc:

@@ -12,7 +12,12 @@ class ConfigError(WplError, ValueError):
 
     def __init__(self, file: str, key: str, value: object, allowed: str) -> None:
         self.file, self.key, self.value, self.allowed = str(file), key, value, allowed
-        super().__init__(f"{self.file}: {key} = {value!r}: {allowed}")
+        if key.startswith("<"):  # the whole file: <file>, <syntax>
+            super().__init__(f"{self.file}: {allowed}")
+        elif value is None:  # a missing key
+            super().__init__(f"{self.file}: {key}: {allowed}")
+        else:
+            super().__init__(f"{self.file}: {key} = {value!r}: {allowed}")
 
 
 class ConnectionError_(WplError, ValueError):

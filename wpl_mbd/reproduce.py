@@ -28,7 +28,10 @@ def method_metrics(scenario: Scenario, run: MethodRun) -> dict:
     }
 
 
-def run_methods(scenario: Scenario, methods: tuple[str, ...], progress: bool = True) -> dict[str, MethodRun]:
+def run_methods(scenario: Scenario, methods: tuple[str, ...], progress: bool = True,
+                out: Path | None = None) -> dict[str, MethodRun]:
+    """Run each method in turn; with ``out``, each method's time series is written as soon as it
+    ends, and after an interrupt the remaining methods are not started."""
     total = len(methods) * scenario.scenario.iterations
     runs: dict[str, MethodRun] = {}
     with tqdm(total=total, unit="iteration", disable=not progress, desc=scenario.scenario.name) as bar:
@@ -41,25 +44,32 @@ def run_methods(scenario: Scenario, methods: tuple[str, ...], progress: bool = T
                     bar.update(n - done[0])
                     done[0] = n
 
-            runs[name] = run_method(scenario, name, progress=tick)
+            runs[name] = run = run_method(scenario, name, progress=tick)
             bar.update(scenario.scenario.iterations - done[0])
+            if out is not None:
+                Path(out).mkdir(parents=True, exist_ok=True)
+                outputs.write_timeseries(out, run)
+            if run.error and run.error.startswith("interrupted"):
+                break
     return runs
 
 
-def write_results(scenario: Scenario, runs: dict[str, MethodRun], out: Path) -> dict:
+def write_results(scenario: Scenario, runs: dict[str, MethodRun], out: Path, timeseries: bool = True) -> dict:
     """Everything a run produced, written even when a method failed half-way."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     metrics = {name: method_metrics(scenario, run) for name, run in runs.items()}
     outputs.write_metrics(out / "metrics.json", scenario.scenario.name, metrics)
-    for run in runs.values():
-        outputs.write_timeseries(out, run)
+    if timeseries:
+        for run in runs.values():
+            outputs.write_timeseries(out, run)
     path = scenario.path.geometry()
     figures.fig4_paths(runs, path, out / "fig4-paths.png")
     paper_three = [m for m in ("adam", "ilc", "proposed") if m in runs]
     if paper_three:
         figures.fig5a_force_function(metrics, out / "fig5a-force-function.png", paper_three)
-        figures.fig5b_force_iteration3(runs, out / "fig5b-force-iteration3.png", paper_three)
+        if all(len(runs[m].records) >= 3 for m in paper_three):  # Fig. 5b needs a third iteration
+            figures.fig5b_force_iteration3(runs, out / "fig5b-force-iteration3.png", paper_three)
     if all(m in runs for m in METHOD_NAMES):
         c = scenario.convergence
         text = comparison.comparison_markdown(scenario.scenario.name, metrics, c.criterion,
@@ -69,5 +79,5 @@ def write_results(scenario: Scenario, runs: dict[str, MethodRun], out: Path) -> 
 
 
 def reproduce(scenario: Scenario, out: Path, methods: tuple[str, ...] = METHOD_NAMES, progress: bool = True):
-    runs = run_methods(scenario, methods, progress)
-    return write_results(scenario, runs, out), runs
+    runs = run_methods(scenario, methods, progress, out=out)
+    return write_results(scenario, runs, out, timeseries=False), runs

@@ -14,8 +14,7 @@ from .config.scenario import Scenario, load_scenario
 from .config.system_file import SystemFile, load_system_file
 from .cosim import Connection, Master, System
 from .errors import ConfigError
-from .learning import make_method
-from .simulation import MethodRun, max_steps, sources_of
+from .simulation import MethodRun, make_controller, max_steps, run_master, sources_of
 
 AXES = ("x", "y", "z")
 PYTHON_MODELS = ("controller", "ideal_robot", "spring_human")
@@ -45,10 +44,7 @@ def _python(name: str, cfg, scenario: Scenario, method: str, iterations: int, st
     if cfg.model == "controller":
         if params:
             raise ConfigError(file, f"{where}.parameters", params, "the controller takes its parameters from the scenario file")
-        p = scenario.planner
-        learner = make_method(method, scenario.initial_waypoints(), scenario.learning_params())
-        return ControllerBlock(learner, iterations, p.speed_m_per_s, p.path_point_spacing_m, p.return_speed_m_per_s,
-                               step_s, scenario.simulation.iteration_timeout_s, p.replan_from, name=name)
+        return make_controller(scenario, method, step_s, name=name)
     if cfg.model == "ideal_robot":
         if params:
             raise ConfigError(file, f"{where}.parameters", params, "ideal_robot has no parameters")
@@ -83,7 +79,10 @@ def _fmu(name: str, cfg, bindings: dict, base: Path, file: str) -> Component:
         if key not in declared:
             raise ConfigError(file, f"components.{name}.parameters.{key}", cfg.parameters[key],
                               f"not a parameter of FMU '{comp.info.model_identifier}'; parameters: {declared}")
-    comp.set_parameters(_bind(declared, dict(cfg.parameters), bindings))
+    try:
+        comp.set_parameters(_bind(declared, dict(cfg.parameters), bindings))
+    except ConfigError as exc:
+        raise ConfigError(file, f"components.{name}.parameters.{exc.key}", exc.value, exc.allowed) from None
     return comp
 
 
@@ -97,7 +96,10 @@ def _dart(name: str, cfg, bindings: dict, file: str) -> Component:
         if key not in declared:
             raise ConfigError(file, f"components.{name}.parameters.{key}", cfg.parameters[key],
                               f"not a parameter of the DART Sawyer; parameters: {declared}")
-    return DartSawyer(name, **_bind(declared, dict(cfg.parameters), bindings))
+    try:
+        return DartSawyer(name, **_bind(declared, dict(cfg.parameters), bindings))
+    except ConfigError as exc:
+        raise ConfigError(file, f"components.{name}.parameters.{exc.key}", exc.value, exc.allowed) from None
 
 
 class BuiltSystem:
@@ -145,17 +147,7 @@ class BuiltSystem:
         """Run until the controller has done its iterations (or to stop_time_s); keeps the record on failure."""
         c = self.controller
         master = Master(self.system, self.spec.system.step_s, record_every=self.spec.system.record_every_steps)
-        tick = (lambda m: progress(len(c.records))) if (progress and c is not None) else None
-        error = None
-        try:
-            master.initialize(0.0)
-            master.run(self._steps(), progress=tick)
-            if c is None:  # a fixed-time run ends with the point at stop_time_s
-                master.finish()
-        except Exception as exc:  # keep the partial record; the caller reports the error
-            error = f"{type(exc).__name__}: {exc}"
-        finally:
-            master.terminate()
+        error = run_master(master, self._steps(), c, progress, finish=c is None)
         if c is None:
             return MethodRun("none", master.recorder, [], master.steps, error)
         forces = sources_of(self.system, [f"{c.name}.force_{a}_N" for a in AXES])

@@ -43,6 +43,8 @@ from typing import Iterator, Sequence, Union
 
 import casadi as ca
 import numpy as np
+
+from ..learning.ilc import ilc_contraction
 import scipy.linalg
 
 from ..errors import ConfigError
@@ -247,7 +249,7 @@ def contraction(lambda_, K_h) -> float:
             K = float(K[0, 0]) * np.eye(Lam.shape[0])
         else:
             raise ConfigError(_WHERE, "lambda", Lam.shape, f"shape {K.shape} to match K_h")
-    return spectral_radius(np.eye(K.shape[0]) - Lam @ K)
+    return ilc_contraction(Lam, K)  # the learning core's rho(I - Lambda K_h), Eq. 15
 
 
 def stable_gain_scale_range(lambda_, K_h) -> tuple[float, float]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..geometry import SinusoidPath
 
 
@@ -58,7 +59,8 @@ def iterations_to_converge(rows: list[dict], criterion: str, path_error_toleranc
     elif criterion == "mean_path_error":
         ok = [r["mean_path_error_m"] <= path_error_tolerance_m for r in rows]
     else:
-        raise ValueError(f"criterion = {criterion!r}: must be 'force_function_zero' or 'mean_path_error'")
+        raise ConfigError("<convergence>", "convergence.criterion", criterion,
+                          "must be 'force_function_zero' or 'mean_path_error'")
     first = None
     for row, good in zip(rows, ok):
         if good and first is None:
