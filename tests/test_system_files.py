@@ -133,3 +133,15 @@ def test_fmu_parameter_that_does_not_exist_is_named(tmp_path, lag_fmu):  # noqa:
         load_system(path)
     assert str(info.value) == (f"{path}: components.b.parameters.TT = 0.2: not a parameter of FMU 'lag'; "
                                "parameters: ['T', 'y0', 't_end']")
+
+
+def test_a_bad_dart_parameter_is_named_with_the_system_file_and_key(tmp_path):
+    text = (models_dir() / "systems" / "paper-experiment.toml").read_text()
+    text = text.replace('mode = "compliant"', 'mode = "complaint"').replace(
+        'scenario = "../paper-experiment.toml"', f'scenario = "{(models_dir() / "paper-experiment.toml").as_posix()}"')
+    path = tmp_path / "bad-robot.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_system(path)
+    assert str(info.value) == (f"{path}: components.robot.parameters.mode = 'complaint': "
+                               "must be one of tracking, compliant")
