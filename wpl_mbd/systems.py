@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -74,16 +75,29 @@ def _fmu(name: str, cfg, bindings: dict, base: Path, file: str) -> Component:
                               f"an FMU of ours ({', '.join(model_names())}) or the path of a .fmu file")
         model = str(path)
     comp = FmuComponent(name, model)
-    declared = [p.name for p in comp.description.parameters]
+    params = _parameters(name, cfg, comp.description, bindings, file, f"FMU '{comp.info.model_identifier}'")
+    with _named_parameters(file, name):
+        comp.set_parameters(params)
+    return comp
+
+
+def _parameters(name: str, cfg, description, bindings: dict, file: str, what: str) -> dict:
+    """The file's parameters, checked against the declared ones, plus the scenario bindings."""
+    declared = [p.name for p in description.parameters]
     for key in cfg.parameters:
         if key not in declared:
             raise ConfigError(file, f"components.{name}.parameters.{key}", cfg.parameters[key],
-                              f"not a parameter of FMU '{comp.info.model_identifier}'; parameters: {declared}")
+                              f"not a parameter of {what}; parameters: {declared}")
+    return _bind(declared, dict(cfg.parameters), bindings)
+
+
+@contextmanager
+def _named_parameters(file: str, name: str):
+    """Re-raise a component's parameter error with the system file and the key path."""
     try:
-        comp.set_parameters(_bind(declared, dict(cfg.parameters), bindings))
+        yield
     except ConfigError as exc:
         raise ConfigError(file, f"components.{name}.parameters.{exc.key}", exc.value, exc.allowed) from None
-    return comp
 
 
 def _dart(name: str, cfg, bindings: dict, file: str) -> Component:
@@ -91,15 +105,9 @@ def _dart(name: str, cfg, bindings: dict, file: str) -> Component:
 
     if cfg.model != "sawyer":
         raise ConfigError(file, f"components.{name}.model", cfg.model, "dart models are ('sawyer',)")
-    declared = [p.name for p in DartSawyer.description.parameters]
-    for key in cfg.parameters:
-        if key not in declared:
-            raise ConfigError(file, f"components.{name}.parameters.{key}", cfg.parameters[key],
-                              f"not a parameter of the DART Sawyer; parameters: {declared}")
-    try:
-        return DartSawyer(name, **_bind(declared, dict(cfg.parameters), bindings))
-    except ConfigError as exc:
-        raise ConfigError(file, f"components.{name}.parameters.{exc.key}", exc.value, exc.allowed) from None
+    params = _parameters(name, cfg, DartSawyer.description, bindings, file, "the DART Sawyer")
+    with _named_parameters(file, name):
+        return DartSawyer(name, **params)
 
 
 class BuiltSystem:
