@@ -88,6 +88,8 @@ def _simulate_system(args) -> int:
     built = load_system(args.scenario, method=args.method, iterations=args.iterations)
     name = built.spec.system.name
     out = Path(args.out or f"results/{name}")
+    if args.users:
+        return _simulate_users(args, built, out)
     if built.controller is None:  # no learning loop: just the signals
         run = built.run()
         out.mkdir(parents=True, exist_ok=True)
@@ -171,6 +173,25 @@ def cmd_crosscheck(args) -> int:
     return 0
 
 
+def _simulate_users(args, built, out: Path) -> int:
+    from .studies.users import run_users
+
+    if built.controller is None:
+        raise WplError(f"--users needs a system with a controller; {args.scenario} has none")
+    results = run_users(args.scenario, args.users, out, method=args.method, iterations=args.iterations)
+    failed = False
+    for k, (over, metrics) in sorted(results.items()):
+        last = metrics["iterations"][-1] if metrics["iterations"] else None
+        print(f"user {k} ({', '.join(f'{a} = {b}' for a, b in over.items())}): " + (
+            f"mean path error {last['mean_path_error_m']:.4f} m, max force {last['max_force_N']:.3f} N at "
+            f"iteration {last['iteration']}" if last else "no iteration"))
+        if metrics.get("error"):
+            failed = True
+            print(f"error: user {k} stopped early: {metrics['error']}", file=sys.stderr)
+    print(f"results written to {out} (fig9-users.png, users.md, user-*/)")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wpl-mbd",
@@ -195,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario file (models/paper-sim.toml) or system file (models/systems/NAME.toml)")
     p.add_argument("--method", choices=METHOD_NAMES,
                    help="learning method (required for a scenario file; overrides a system file's)")
+    p.add_argument("--users", type=int, metavar="K",
+                   help="system files: run K simulated users (human arm stiffness x 1, 0.75, 1.5, ..., own "
+                        "seeds), in parallel processes, and draw Fig. 9 for all of them")
     p.add_argument("--out", help="output folder (default results/<scenario>-<method>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
@@ -242,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "iterations", None) is not None and not 1 <= args.iterations <= 1000:
         parser.error(f"--iterations = {args.iterations}: must be in [1, 1000]")
+    if getattr(args, "users", None) is not None and not 1 <= args.users <= 64:
+        parser.error(f"--users = {args.users}: must be in [1, 64]")
     try:
         return args.func(args)
     except WplError as exc:

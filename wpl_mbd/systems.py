@@ -176,8 +176,27 @@ def _position_columns(system: System, controller: str) -> tuple[str, ...]:
     raise ConfigError(system.file or "<system>", "connections", None, "no hand position output (pos_x_m, ...) found")
 
 
-def load_system(path: str | Path, method: str | None = None, iterations: int | None = None) -> BuiltSystem:
-    """Validate the system file (and its scenario) and build every component; no step is run."""
+def with_parameters(spec: SystemFile, overrides: dict[str, object], file: str) -> SystemFile:
+    """``spec`` with component parameters replaced: {"human.stiffness_N_per_m": 300.0, ...}."""
+    components = dict(spec.components)
+    for ref, value in overrides.items():
+        name, _, key = ref.partition(".")
+        if name not in components or not key:
+            raise ConfigError(file, ref, value, f"must be 'component.parameter' with a component out of "
+                                                f"{sorted(components)}")
+        cfg = components[name]
+        components[name] = cfg.model_copy(update={"parameters": {**cfg.parameters, key: value}})
+    return spec.model_copy(update={"components": components})
+
+
+def load_system(path: str | Path, method: str | None = None, iterations: int | None = None,
+                overrides: dict[str, object] | None = None) -> BuiltSystem:
+    """Validate the system file (and its scenario) and build every component; no step is run.
+
+    ``overrides`` replaces component parameters ("component.parameter" -> value), as a study
+    of the same system with another human or sensor would."""
     spec, scenario_path = load_system_file(path)
+    if overrides:
+        spec = with_parameters(spec, overrides, str(path))
     scenario = load_scenario(scenario_path) if scenario_path is not None else None
     return BuiltSystem(spec, Path(path), scenario, method, iterations)

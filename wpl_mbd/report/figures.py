@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 TITLES = {"proposed": "Proposed (Adam + ILC)", "adam": "Adam path optimisation [17]",
           "ilc": "Spatial ILC [14]", "none": "No learning (impedance only)"}
@@ -50,6 +51,7 @@ def fig5a_force_function(metrics: dict, out: Path, methods=("adam", "ilc", "prop
         rows = metrics[name]["iterations"]
         ax.plot([r["iteration"] for r in rows], [r["force_function"] for r in rows], "o-", label=TITLES[name])
     ax.set_xlabel("iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(r"force function $\varepsilon_t$ (N)")
     ax.legend()
     ax.grid(alpha=0.3)
@@ -111,6 +113,7 @@ def fig9_per_iteration(metrics_by_label: dict[str, list[dict]], out: Path) -> Pa
             ax.plot([r["iteration"] for r in rows], [r[key] for r in rows], "o-", label=label)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("iteration")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes[0].axhline(0.015, color="k", ls=":", lw=1)
     if len(metrics_by_label) > 1:
