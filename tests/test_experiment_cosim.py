@@ -57,3 +57,5 @@ def test_impedance_only_does_not_learn(impedance):
     assert second["mean_force_N"] > 0.9 * first["mean_force_N"]  # the force does not decrease
     assert first["force_function"] > 0 and second["force_function"] > 0  # never below f_tau everywhere
     assert second["mean_path_error_m"] == pytest.approx(first["mean_path_error_m"], rel=0.1)
+    for name in ("fig7b-paths.png", "fig8b-force.png"):  # the paper's panels (b): impedance control
+        assert (impedance / name).stat().st_size > 0

@@ -21,7 +21,8 @@ def write_system_results(name: str, run, metrics: dict, path, out: Path) -> None
     out.mkdir(parents=True, exist_ok=True)
     outputs.write_metrics(out / "metrics.json", name, {run.method: metrics})
     outputs.write_timeseries(out, run)
-    figures.fig4_paths({run.method: run}, path, out / "fig7a-paths.png")
-    figures.fig8_force_over_time(run, out / "fig8a-force.png", f"({run.method})")
+    panel = "b" if run.method == "none" else "a"  # the paper: (a) proposed method, (b) impedance control
+    figures.fig4_paths({run.method: run}, path, out / f"fig7{panel}-paths.png")
+    figures.fig8_force_over_time(run, out / f"fig8{panel}-force.png", f"({run.method})")
     figures.fig9_per_iteration({run.method: metrics["iterations"]}, out / "fig9-per-iteration.png")
     (out / "table2-periods.md").write_text(table2_markdown(name, metrics["iterations"]))
