@@ -9,6 +9,8 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+STYLES = {"proposed": dict(marker="o", ls="-"), "adam": dict(marker="s", ls="--", ms=8, mfc="none"),
+          "ilc": dict(marker="^", ls="-."), "none": dict(marker="x", ls=":")}  # overlapping curves stay visible
 TITLES = {"proposed": "Proposed (Adam + ILC)", "adam": "Adam path optimisation [17]",
           "ilc": "Spatial ILC [14]", "none": "No learning (impedance only)"}
 
@@ -49,7 +51,8 @@ def fig5a_force_function(metrics: dict, out: Path, methods=("adam", "ilc", "prop
     ax = fig.subplots()
     for name in methods:
         rows = metrics[name]["iterations"]
-        ax.plot([r["iteration"] for r in rows], [r["force_function"] for r in rows], "o-", label=TITLES[name])
+        ax.plot([r["iteration"] for r in rows], [r["force_function"] for r in rows], label=TITLES[name],
+                **STYLES.get(name, {}))
     ax.set_xlabel("iteration")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(r"force function $\varepsilon_t$ (N)")
