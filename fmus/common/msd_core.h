@@ -107,13 +107,7 @@ void model_defaults(Instance *c) {
 #if MSD_DELAYED
     c->r[VR_REACTION_DELAY] = 0.15;
 #endif
-    c->r[VR_PATH + 0] = 0.2; /* paper simulation path */
-    c->r[VR_PATH + 1] = 10.0 * WPL_PI / 3.0;
-    c->r[VR_PATH + 2] = 4.0 * WPL_PI / 3.0;
-    c->r[VR_PATH + 3] = 0.44;
-    c->r[VR_PATH + 4] = -0.7;
-    c->r[VR_PATH + 5] = -0.1;
-    c->r[VR_PATH + 6] = 0.0;
+    wpl_path_defaults(c->r + VR_PATH); /* paper simulation path */
     c->i[VR_SEED] = 0;
     c->i[VR_PROGRESSION_MODE] = PROGRESSION_TIME;
 }

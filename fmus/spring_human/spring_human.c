@@ -24,13 +24,7 @@ const char *const INTEGER_NAMES[N_INTEGER] = {"target_mode"};
 void model_defaults(Instance *c) {
     memset(c->r, 0, sizeof c->r);
     c->r[VR_STIFFNESS] = 10.0; /* K_h of Table I */
-    c->r[VR_PATH + 0] = 0.2;                  /* paper simulation path */
-    c->r[VR_PATH + 1] = 10.0 * WPL_PI / 3.0;
-    c->r[VR_PATH + 2] = 4.0 * WPL_PI / 3.0;
-    c->r[VR_PATH + 3] = 0.44;
-    c->r[VR_PATH + 4] = -0.7;
-    c->r[VR_PATH + 5] = -0.1;
-    c->r[VR_PATH + 6] = 0.0;
+    wpl_path_defaults(c->r + VR_PATH); /* paper simulation path */
     c->i[VR_TARGET_MODE] = TARGET_SAME_X;
 }
 
