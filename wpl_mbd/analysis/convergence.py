@@ -292,31 +292,40 @@ def iterations_to_ratio(rho: float, ratio: float) -> float:
 # Robust region, worst case, optimum
 # --------------------------------------------------------------------------------------------
 
-def _nlp_extreme_eig(sset: StiffnessSet, sign: float, starts: Sequence[np.ndarray]) -> tuple[float, np.ndarray]:
-    """min (sign=+1) or max (sign=-1) of v^T K(delta) v over the set and unit v, via ipopt."""
+def _set_nlp(sset: StiffnessSet, name: str, objective):
+    """An ipopt solve over (delta, v), |v| = 1, delta in the set, of ``objective(K(delta), v)``.
+
+    Returns ``solve(delta0, v0) -> delta``, the optimum projected back into the set."""
     n, m = sset.n, sset.m
-    d = ca.SX.sym("delta", m)
-    v = ca.SX.sym("v", n)
+    d, v = ca.SX.sym("delta", m), ca.SX.sym("v", n)
     K = ca.DM(sset.K0_array())
     for i, S in enumerate(sset.direction_arrays()):
         K = K + d[i] * ca.DM(S)
-    f = sign * ca.mtimes([v.T, K, v])
-    g = [ca.dot(v, v)]
-    lbg, ubg = [1.0], [1.0]
+    g, lbg, ubg = [ca.dot(v, v)], [1.0], [1.0]
     if sset.shape == "ball":
         g.append(ca.dot(d, d))
         lbg.append(-ca.inf)
         ubg.append(1.0)
-    solver = ca.nlpsol("eig_bound", "ipopt", {"x": ca.vertcat(d, v), "f": f, "g": ca.vertcat(*g)}, _IPOPT_OPTS)
-    lbx = [-1.0] * m + [-ca.inf] * n if sset.shape == "box" else [-ca.inf] * (m + n)
-    ubx = [1.0] * m + [ca.inf] * n if sset.shape == "box" else [ca.inf] * (m + n)
-    best, best_d = math.inf, np.zeros(m)
+    solver = ca.nlpsol(name, "ipopt", {"x": ca.vertcat(d, v), "f": objective(K, v), "g": ca.vertcat(*g)},
+                       _IPOPT_OPTS)
+    box = sset.shape == "box"
+    bounds = {"lbx": [-1.0] * m + [-ca.inf] * n if box else [-ca.inf] * (m + n),
+              "ubx": [1.0] * m + [ca.inf] * n if box else [ca.inf] * (m + n), "lbg": lbg, "ubg": ubg}
+
+    def solve(d0: np.ndarray, v0: np.ndarray) -> np.ndarray:
+        x = np.array(solver(x0=np.concatenate([d0, v0]), **bounds)["x"]).reshape(-1)
+        return np.clip(x[:m], -1, 1) if box else x[:m] / max(1.0, np.linalg.norm(x[:m]))
+
+    return solve
+
+
+def _nlp_extreme_eig(sset: StiffnessSet, sign: float, starts: Sequence[np.ndarray]) -> tuple[float, np.ndarray]:
+    """min (sign=+1) or max (sign=-1) of v^T K(delta) v over the set and unit v, via ipopt."""
+    solve = _set_nlp(sset, "eig_bound", lambda K, v: sign * ca.mtimes([v.T, K, v]))
+    best, best_d = math.inf, np.zeros(sset.m)
     for d0 in starts:
         w, V = np.linalg.eigh(sset.matrix(d0))
-        v0 = V[:, 0] if sign > 0 else V[:, -1]
-        sol = solver(x0=np.concatenate([d0, v0]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        x = np.array(sol["x"]).reshape(-1)
-        dd = np.clip(x[:m], -1, 1) if sset.shape == "box" else x[:m] / max(1.0, np.linalg.norm(x[:m]))
+        dd = solve(d0, V[:, 0] if sign > 0 else V[:, -1])
         # evaluate exactly at the (feasible) delta found
         val = sign * (np.min(np.linalg.eigvalsh(sset.matrix(dd))) if sign > 0
                       else np.max(np.linalg.eigvalsh(sset.matrix(dd))))
@@ -437,31 +446,12 @@ def worst_case_contraction(lambda_, uncertainty: Uncertainty, grid_points: int =
         K_worst: object = k_best
     else:
         n, m = u.n, u.m
-        d = ca.SX.sym("delta", m)
-        v = ca.SX.sym("v", n)
-        M = ca.DM.eye(n) - lam * ca.DM(u.K0_array())
-        for i, S in enumerate(u.direction_arrays()):
-            M = M - lam * d[i] * ca.DM(S)
-        f = -(ca.mtimes([v.T, M, v])) ** 2
-        g = [ca.dot(v, v)]
-        lbg, ubg = [1.0], [1.0]
-        if u.shape == "ball":
-            g.append(ca.dot(d, d))
-            lbg.append(-ca.inf)
-            ubg.append(1.0)
-        solver = ca.nlpsol("wc_set", "ipopt", {"x": ca.vertcat(d, v), "f": f, "g": ca.vertcat(*g)}, _IPOPT_OPTS)
-        if u.shape == "box":
-            lbx, ubx = [-1.0] * m + [-ca.inf] * n, [1.0] * m + [ca.inf] * n
-        else:
-            lbx, ubx = [-ca.inf] * (m + n), [ca.inf] * (m + n)
+        eye = ca.DM.eye(n)
+        solve = _set_nlp(u, "wc_set", lambda K, v: -(ca.mtimes([v.T, eye - lam * K, v])) ** 2)
         best, d_best = -math.inf, np.zeros(m)
         for d0 in _starts(u):
-            Mn = np.eye(n) - lam * u.matrix(d0)
-            w, V = np.linalg.eigh(Mn)
-            v0 = V[:, int(np.argmax(np.abs(w)))]
-            sol = solver(x0=np.concatenate([d0, v0]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-            x = np.array(sol["x"]).reshape(-1)
-            dd = np.clip(x[:m], -1, 1) if u.shape == "box" else x[:m] / max(1.0, np.linalg.norm(x[:m]))
+            w, V = np.linalg.eigh(np.eye(n) - lam * u.matrix(d0))
+            dd = solve(d0, V[:, int(np.argmax(np.abs(w)))])
             val = spectral_radius(np.eye(n) - lam * u.matrix(dd))
             if val > best:
                 best, d_best = val, dd
