@@ -1,6 +1,12 @@
+import shutil
+import zipfile
+from pathlib import Path
+
+import fmpy
 import pytest
 
 from wpl_mbd.config import load_scenario
+from wpl_mbd.fmu_build import compile_shared_library, fmi_include_dir
 
 
 @pytest.fixture(scope="session")
@@ -15,3 +21,17 @@ def with_changes(scenario, **changes):
         section, key = name.split("__")
         data[section][key] = value
     return type(scenario).model_validate(data)
+
+
+def build_test_fmu(directory: Path, name: str, c_source: str, model_description: str) -> Path:
+    """A binary FMU from one C file written in a test, compiled the way our FMUs are."""
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    source = Path(directory) / f"{name}.c"
+    source.write_text(c_source)
+    lib = compile_shared_library([source], [fmi_include_dir()], Path(directory) / f"{name}{fmpy.sharedLibraryExtension}")
+    path = Path(directory) / f"{name}.fmu"
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("modelDescription.xml", model_description)
+        zf.write(lib, f"binaries/{fmpy.platform}/{name}{fmpy.sharedLibraryExtension}")
+    return path

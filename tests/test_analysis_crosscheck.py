@@ -4,7 +4,6 @@ import json
 
 import pytest
 
-from conftest import with_changes
 from wpl_mbd.analysis.crosscheck import crosscheck
 from wpl_mbd.cli import main
 from wpl_mbd.config import models_dir

@@ -511,3 +511,14 @@ def test_optimised_law_reproduces_a_straightforward_implementation(mode):
     np.testing.assert_allclose([out[name] for name in out_keys], ref.outputs(), rtol=0, atol=1e-9)
     np.testing.assert_allclose(r.max_abs_torque, ref.max_abs_torque, rtol=0, atol=1e-9)
     assert r.saturated_steps == ref.saturated_steps > 0
+
+
+def test_gains_are_the_documented_ones_computed_by_hand():
+    # anchors the gain formulas the reference implementation above shares with the component:
+    # orientation 5 Hz, zeta 1: (w^2, 2 zeta w) = ((10 pi)^2, 20 pi); posture 2 Hz, zeta 0.7: ((4 pi)^2, 5.6 pi)
+    robot = DartSawyer("robot", stiffness_xy_N_per_m=300.0, damping_xy_N_s_per_m=40.0, stiffness_z_N_per_m=4000.0,
+                       damping_z_N_s_per_m=250.0, orientation_natural_freq_Hz=5.0, orientation_damping_ratio=1.0,
+                       posture_natural_freq_Hz=2.0, posture_damping_ratio=0.7)
+    assert robot.kp.tolist() == [300.0, 300.0, 4000.0] and robot.kv.tolist() == [40.0, 40.0, 250.0]
+    assert robot.ko == pytest.approx((986.9604401089358, 62.83185307179586))
+    assert robot.kn == pytest.approx((157.91367041742973, 17.592918860102842))

@@ -11,20 +11,21 @@ from wpl_mbd.config import models_dir
 SYSTEMS = models_dir() / "systems"
 
 
-@pytest.fixture(scope="module")
-def proposed(tmp_path_factory):
-    out = tmp_path_factory.mktemp("experiment")
-    assert main(["simulate", str(SYSTEMS / "paper-experiment.toml"), "--iterations", "2", "--out", str(out),
+def simulate(tmp_path_factory, system: str) -> "Path":
+    out = tmp_path_factory.mktemp(system)
+    assert main(["simulate", str(SYSTEMS / f"{system}.toml"), "--iterations", "2", "--out", str(out),
                  "--no-progress"]) == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def proposed(tmp_path_factory):
+    return simulate(tmp_path_factory, "paper-experiment")
 
 
 @pytest.fixture(scope="module")
 def impedance(tmp_path_factory):
-    out = tmp_path_factory.mktemp("impedance")
-    assert main(["simulate", str(SYSTEMS / "paper-experiment-impedance.toml"), "--iterations", "2", "--out", str(out),
-                 "--no-progress"]) == 0
-    return out
+    return simulate(tmp_path_factory, "paper-experiment-impedance")
 
 
 def rows(out):

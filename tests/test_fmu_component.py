@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import subprocess
 import zipfile
 
 import numpy as np
@@ -15,7 +14,8 @@ import wpl_mbd.components.fmu as fmu_module
 from wpl_mbd.components.fmu import FmuComponent, describe_fmu, fmu_unit, load_fmu
 from wpl_mbd.components.spring_human_reference import spring_force
 from wpl_mbd.errors import ComponentError, ConfigError
-from wpl_mbd.fmu_build import ensure_fmu, fmi_include_dir
+from conftest import build_test_fmu
+from wpl_mbd.fmu_build import ensure_fmu
 
 # ----------------------------------------------------------------------------- a third-party-style FMU
 
@@ -177,19 +177,7 @@ LAG_XML = """<?xml version="1.0" encoding="UTF-8"?>
 
 @pytest.fixture(scope="module")
 def lag_fmu(tmp_path_factory):
-    cc = shutil.which("cc")
-    if cc is None:
-        pytest.skip("no C compiler")
-    d = tmp_path_factory.mktemp("lag")
-    (d / "lag.c").write_text(LAG_C)
-    lib = d / "lag.so"
-    subprocess.run([cc, "-shared", "-fPIC", "-O2", f"-I{fmi_include_dir()}", "-o", str(lib), str(d / "lag.c"), "-lm"],
-                   check=True, capture_output=True)
-    path = d / "lag.fmu"
-    with zipfile.ZipFile(path, "w") as zf:
-        zf.writestr("modelDescription.xml", LAG_XML)
-        zf.write(lib, "binaries/linux64/lag.so")
-    return path
+    return build_test_fmu(tmp_path_factory.mktemp("lag"), "lag", LAG_C, LAG_XML)
 
 
 @pytest.fixture

@@ -283,7 +283,6 @@ def test_msd_iterations_restart_with_seeded_periods_and_let_go(fmus):
 
     out = run(str(fmus["msd_human"]), {"seed": seed, "period_s": period, "period_spread": spread},
               inputs, names, 3500, 1e-3)
-    t = np.arange(3501) * 1e-3
     periods = [period * (1 + spread * (2 * uniform(seed, k) - 1)) for k in range(3)]
     assert len(set(periods)) == 3 and all(period * 0.7 <= T <= period * 1.3 for T in periods)
     col = {n: out[:, i] for i, n in enumerate(names)}

@@ -6,22 +6,19 @@ j + 1; an output fed through from a connected input reads g(x_{j+1}, u_j) in fmp
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
 import zipfile
 from pathlib import Path
 
-import fmpy
 import numpy as np
 import pytest
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
 
+from conftest import build_test_fmu
 from wpl_mbd.cosim.ssp import (export_ssp, feedthrough_outputs, index_relation_holds, ssp_experiment,
                                ssp_parameter_set, validate_ssp)
 from wpl_mbd.errors import ConfigError, WplError
-from wpl_mbd.fmu_build import fmi_include_dir
 from wpl_mbd.systems import load_system
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -322,19 +319,8 @@ to = "c.u"
 
 @pytest.fixture(scope="module")
 def lags(tmp_path_factory):
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.skip("no C compiler")
     d = tmp_path_factory.mktemp("tpl_lag")
-    (d / "tpl_lag.c").write_text(TPL_LAG_C)
-    lib = d / "tpl_lag.so"
-    include = os.path.join(os.path.dirname(fmpy.__file__), "c-code")
-    assert Path(include) == fmi_include_dir()
-    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{include}", "-o", str(lib),
-                    str(d / "tpl_lag.c"), "-lm"], check=True, capture_output=True)
-    with zipfile.ZipFile(d / "tpl_lag.fmu", "w") as zf:
-        zf.writestr("modelDescription.xml", TPL_LAG_XML)
-        zf.write(lib, f"binaries/{fmpy.platform}/tpl_lag{fmpy.sharedLibraryExtension}")
+    build_test_fmu(d, "tpl_lag", TPL_LAG_C, TPL_LAG_XML)
     (d / "lags.toml").write_text(LAGS_TOML)
     built = load_system(d / "lags.toml")
     return built, export_ssp(built, d / "lags.ssp")

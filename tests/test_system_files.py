@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from test_fmu_component import lag_fmu  # noqa: F401  (fixture: a small third-party-style FMU)
-from wpl_mbd.config import load_scenario, models_dir
+from wpl_mbd.config import models_dir
 from wpl_mbd.errors import ConfigError, ConnectionError_
 from wpl_mbd.evaluation.metrics import iteration_metrics
 from wpl_mbd.simulation import run_method
@@ -71,7 +71,7 @@ def test_unknown_kind_model_and_parameter_are_config_errors(tmp_path):
     path = write(tmp_path, PYTHON_SYSTEM.replace('kind = "python"\nmodel = "ideal_robot"', 'kind = "robot"\nmodel = "ideal_robot"'))
     with pytest.raises(ConfigError, match=r"components.robot.kind = 'robot': Input should be 'python', 'fmu', 'dart' or 'hil'"):
         load_system(path)
-    path = write(tmp_path, PYTHON_SYSTEM.replace(f'scenario = "../paper-sim.toml"', 'scenario = "nowhere.toml"'), "s2.toml")
+    path = write(tmp_path, PYTHON_SYSTEM.replace('scenario = "../paper-sim.toml"', 'scenario = "nowhere.toml"'), "s2.toml")
     with pytest.raises(ConfigError, match=r"system.scenario = 'nowhere.toml': no such scenario file"):
         load_system(path)
 

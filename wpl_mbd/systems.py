@@ -5,7 +5,6 @@ from __future__ import annotations
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
 
 from .components.controller import ControllerBlock
 from .components.ideal_robot import IdealRobot

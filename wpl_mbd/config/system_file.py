@@ -15,7 +15,6 @@ from typing import Literal, Union
 from pydantic import ConfigDict, Field, field_validator
 
 from ..errors import ConfigError
-from ..learning import METHOD_NAMES
 from .loading import Strict, read_toml, validate
 
 ParamValue = Union[bool, int, float, str]
