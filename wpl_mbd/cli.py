@@ -85,11 +85,11 @@ def _simulate_system(args) -> int:
     from .report.experiment import write_system_results
     from .systems import load_system
 
+    if args.users:  # each user process builds its own system
+        return _simulate_users(args)
     built = load_system(args.scenario, method=args.method, iterations=args.iterations)
     name = built.spec.system.name
     out = Path(args.out or f"results/{name}")
-    if args.users:
-        return _simulate_users(args, built, out)
     if built.controller is None:  # no learning loop: just the signals
         run = built.run()
         out.mkdir(parents=True, exist_ok=True)
@@ -173,11 +173,14 @@ def cmd_crosscheck(args) -> int:
     return 0
 
 
-def _simulate_users(args, built, out: Path) -> int:
+def _simulate_users(args) -> int:
+    from .config.system_file import load_system_file
     from .studies.users import run_users
 
-    if built.controller is None:
+    spec, _ = load_system_file(args.scenario)  # validated before any process starts
+    if not spec.has_controller:
         raise WplError(f"--users needs a system with a controller; {args.scenario} has none")
+    out = Path(args.out or f"results/{spec.system.name}-users")
     results = run_users(args.scenario, args.users, out, method=args.method, iterations=args.iterations)
     failed = False
     for k, (over, metrics) in sorted(results.items()):
