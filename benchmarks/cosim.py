@@ -102,8 +102,8 @@ def bench_rates(seconds: float) -> dict:
     robot = multi["robot"]
     print(f"DART Sawyer component {robot * 1e6:.1f} us CPU per 1 ms step (multi-rate run, with its protocol "
           f"calls); DART's own calls (World.step, setForces, setExtForce and the law's queries: getPositions, "
-          f"getVelocities, getJacobian, getTransform, getInvMassMatrix, getJacobianClassicDeriv, "
-          f"setAccelerations + computeInverseDynamics + getForces) {dart * 1e6:.1f} us: {robot / dart:.2f}x "
+          f"getVelocities, getJacobian, getTransform, getMassMatrix, getJacobianClassicDeriv, "
+          f"getCoriolisAndGravityForces) {dart * 1e6:.1f} us: {robot / dart:.2f}x "
           f"(aim <= 1.5x)")
     return single
 

@@ -20,11 +20,15 @@ import dartpy as dart
 import numpy as np
 
 from wpl_mbd.components.dart_sawyer import DartSawyer
+from wpl_mbd.components.impedance_kernel import impedance_torque
 from wpl_mbd.components.sawyer_model import DEFAULT_URDF, load_skeleton
 
 
 def bench(seconds: float, h: float, plant: str = "ideal") -> float:
     robot = DartSawyer("robot", plant=plant)
+    robot.initialize(0.0)
+    robot.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0})
+    robot.do_step(0.0, h)  # loads (or compiles) the compiled law before the clock starts
     robot.initialize(0.0)
     n = round(seconds / h)
     start = time.perf_counter()
@@ -50,6 +54,7 @@ def bench_dart_alone(seconds: float, timer=time.perf_counter, ext_force: bool = 
     skel = load_skeleton(DEFAULT_URDF)
     skel.setPositions(robot.q_start)
     world.addSkeleton(skel)
+    world.getConstraintSolver().getCollisionGroup().removeShapeFramesOf(skel)  # as the component's world
     hand, frame = skel.getBodyNode("right_hand"), dart.dynamics.Frame.World()
     hold = np.array(robot.model.gravity(robot.q_start))
     n = round(seconds / robot.period)
@@ -58,10 +63,7 @@ def bench_dart_alone(seconds: float, timer=time.perf_counter, ext_force: bool = 
     start = timer()
     for k in range(n):
         skel.getPositions(), skel.getVelocities(), hand.getJacobian(frame), hand.getTransform().matrix()
-        skel.getInvMassMatrix(), hand.getJacobianClassicDeriv(frame)
-        skel.setAccelerations(wobble[k])
-        skel.computeInverseDynamics(False, False, False)
-        skel.getForces()
+        skel.getMassMatrix(), hand.getJacobianClassicDeriv(frame), skel.getCoriolisAndGravityForces()
         skel.setForces(hold + wobble[k])
         if ext_force:
             hand.setExtForce(force, zero3, False, True)
@@ -94,8 +96,8 @@ def bench_exchange(seconds: float, timer=time.process_time) -> float:
 
 def bench_split(seconds: float, repeats: int = 3) -> None:
     """Print the component's CPU time per control step beside DART's own calls, and the parts of
-    the difference that can be timed alone: the law's numpy arithmetic (``_law`` at a fixed state,
-    less its five DART calls) and the stderr capture around DART (``dart_log``)."""
+    the difference that can be timed alone: the compiled law (``impedance_kernel.impedance_torque`` at a
+    fixed state, its three DART queries computed once) and the stderr capture around DART (``dart_log``)."""
     from timeit import repeat
 
     clock = time.process_time
@@ -106,22 +108,24 @@ def bench_split(seconds: float, repeats: int = 3) -> None:
     robot.set_inputs({"ref_pos_x_m": 0.01, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0, "ext_force_y_N": 1.0})
     for _ in range(20):
         robot.do_step(robot.t, robot.period)
-    inv_mass, jacobian_deriv, set_accelerations, inverse_dynamics, forces, world = robot._dynamics_calls
-    x = np.zeros(7)
-    names = {"robot": robot, "held": robot._law_held, "x": x, "inv_mass": inv_mass, "jd": jacobian_deriv,
-             "sa": set_accelerations, "invd": inverse_dynamics, "forces": forces, "world": world}
+    state, gains = robot._state, robot._kernel_gains
+    queries = tuple(f() for f in robot._kernel_queries[:1]) + (robot._hand.getJacobianClassicDeriv(robot._frame),
+                                                               robot._kernel_queries[2]())
+    names = {"robot": robot, "kernel": impedance_torque, "state": state, "queries": queries,
+             "held": robot._kernel_held, "gain": robot._pose_gain, "gains": gains,
+             "limits": robot.effort_limits, "max_abs": np.zeros(7)}
 
     def cost(statement: str, number: int = 20000) -> float:
         return min(repeat(statement, globals=names, number=number, repeat=5, timer=clock)) / number
 
-    law = cost("robot._law(robot._state, *held)")
-    law_dart = cost("inv_mass(); jd(world); sa(x); invd(False, False, False); forces()")
+    law = cost("kernel(*state, *queries, held, gain, gains, limits, max_abs)")
+    law_dart = 0.0  # the kernel's DART queries are its arguments, computed once above
     capture = cost("with robot.dart_warnings: pass")
     robot.terminate()
     print(f"split per 1 kHz control step (CPU, best of {repeats}): component {component * 1e6:.1f} us "
           f"(setters, do_step, output_values), DART's own calls {dart_alone * 1e6:.1f} us "
           f"({component / dart_alone:.2f}x, aim <= 1.5x); of the difference {(component - dart_alone) * 1e6:.1f} us, "
-          f"timed alone (warm caches: lower bounds of their cost in the loop): the law's numpy arithmetic {(law - law_dart) * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
+          f"timed alone (warm caches: lower bounds of their cost in the loop): the compiled law's call {(law - law_dart) * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
           f"the rest (protocol, clipping, checks, cache misses) {(component - dart_alone - law + law_dart - capture) * 1e6:.1f} us")
 
 

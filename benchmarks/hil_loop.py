@@ -2,6 +2,10 @@
 FT300 simulator (pty, Modbus RTU + 100 Hz stream) and the Sawyer twin (rosbridge websocket,
 DART in its own process).
 
+Device "none" is the host's floor: the same master and loop with one constant component and
+no device, so a miss there is the machine's (a virtual CPU descheduled by its host, an
+interrupt), not the devices' or the protocol's.
+
 Run: ``python benchmarks/hil_loop.py [seconds per case, default 60] [--rt P]`` (``--rt``: the
 loop thread SCHED_FIFO at priority P, as ``wpl-mbd hil run --realtime-priority``). Per case: wake-up
 jitter of the communication points (p50, p99, max, ms), deadline misses (a point's work
@@ -53,7 +57,10 @@ class HoldReference(Component):
 
 def case(device: str, rate_Hz: float, seconds: float, priority: int = 0) -> dict:
     h = 1.0 / rate_Hz
-    if device == "simulator":
+    if device == "none":  # the host's floor: the same master and loop, one constant component, no device
+        comp = HoldReference("hold", (0.0, 0.5, 0.0))
+        system, age_keys = System([comp], []), []
+    elif device == "simulator":
         p = ft300_component.validate_parameters({"stale_after_s": 1.0}, "bench", "sensor")
         sim = Ft300SimulatorProcess()  # its own process, as a device is
         sim.start()
@@ -72,10 +79,11 @@ def case(device: str, rate_Hz: float, seconds: float, priority: int = 0) -> dict
         master.initialize(0.0)
 
         def progress(m):
-            ages.append(m.values[comp.name][age_keys[0]])
+            ages.append(m.values[comp.name][age_keys[0]] if age_keys else 0.0)
 
         master.run_realtime(int(round(seconds / h)), progress=progress)
-        state_rate = comp.measured_state_rate_Hz(0.5) if device == "twin" else comp.driver.rate_Hz()
+        state_rate = (comp.measured_state_rate_Hz(0.5) if device == "twin" else comp.driver.rate_Hz()
+                      if device == "simulator" else float("nan"))
     finally:
         master.terminate()
     fig = master.timing.figures()
@@ -97,7 +105,7 @@ def main() -> None:
           + (f"; loop thread SCHED_FIFO {priority} when permitted" if priority else ""))
     print(f"{'device':10s} {'rate':>7s} {'points':>7s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} {'misses':>7s}"
           f" {'age p50':>8s} {'age p99':>8s} {'device Hz':>9s}")
-    for device in ("simulator", "twin"):
+    for device in ("none", "simulator", "twin"):
         for rate in (100.0, 1000.0):
             f = case(device, rate, seconds, priority)
             print(f"{device:10s} {rate:6.0f}Hz {f['points']:7d} {f['jitter_p50_ms']:8.3f} {f['jitter_p99_ms']:8.3f} "

@@ -533,3 +533,24 @@ def test_all_finite_is_every_entry_finite_also_when_the_square_overflows():
     assert not all_finite(np.array([0.1, np.nan, 0.0]))
     assert not all_finite(np.array([np.inf, 0.0, 0.0]))
     assert not all_finite(np.array([1e200, -np.inf, 0.0]))
+
+
+def test_leaving_out_the_collision_pass_changes_nothing():
+    """The component takes its arm's shapes out of the world's collision group (one skeleton,
+    self-collision off: no contact can arise). With them put back, 300 steps of a saturating
+    schedule give the same states to the bit."""
+    runs = []
+    for keep_shapes in (False, True):
+        r = make(mode="compliant", stiffness_xy_N_per_m=500.0)
+        group = r._world.getConstraintSolver().getCollisionGroup()
+        if keep_shapes:
+            group.addShapeFramesOf(r._skel)
+        assert (group.getNumShapeFrames() > 0) == keep_shapes
+        rows = []
+        for k in range(300):
+            r.set_inputs(_schedule(k))
+            r.do_step(r.t, H)
+            rows.append(r.output_values() + r.last_torque.tolist())
+        runs.append(np.array(rows))
+    assert r.saturated_steps > 0
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -81,3 +81,12 @@ def test_the_force_limit_cannot_exceed_the_iso_ts_15066_hand_value(value, code, 
                                           r"a safe stop above the permissible quasi-static contact force for the hand "
                                           r"of ISO/TS 15066"):
         validate_parameters({"max_force_N": value}, "b.toml", "components.sensor.parameters")
+
+
+def test_a_rehearsal_scenario_brings_its_own_iteration_count():
+    """--scenario replaces the path and its iteration count (hil-rehearsal: 3) unless --iterations
+    is given; without it the system file's (5) holds. Nothing connects: only the build."""
+    assert load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True).iterations == 5
+    assert load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True, scenario=str(REHEARSAL)).iterations == 3
+    assert load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True, iterations=2,
+                      scenario=str(REHEARSAL)).iterations == 2

@@ -44,6 +44,13 @@ def wait_for(cond, timeout=5.0):
     return False
 
 
+def wait_twin_time(latest, seconds, step_s=0.001, timeout=30.0):
+    """Wait until the twin has simulated ``seconds`` more (its state messages' ``header.seq`` counts
+    its DART steps), not a wall-clock time: a loaded machine slows the twin, not the check."""
+    seq0 = latest.msg["header"]["seq"]
+    return wait_for(lambda: latest.msg["header"]["seq"] >= seq0 + round(seconds / step_s), timeout)
+
+
 @pytest.fixture(scope="module")
 def twin():
     tw = SawyerTwin({"stiffness_xy_N_per_m": K_XY, "damping_xy_N_s_per_m": D_XY, "start_x_m": START[0],
@@ -95,33 +102,33 @@ def test_twin_publishes_state_and_runs_a_segment(twin):
         goal.send()
         result = goal.wait(10)
         assert result["result"] is True and result["last_successful_waypoint"] == 0
-        time.sleep(0.3)  # settle: K = 500 N/m, D = 60 N s/m on ~1 kg (time constant < 0.1 s)
+        assert wait_twin_time(es, 0.3)  # settle: K = 500 N/m, D = 60 N s/m on ~1 kg (time constant < 0.1 s)
         assert _hand(es, origin) == pytest.approx(target, abs=1e-3)
 
         # a cancel mid-segment preempts and the hand stops short of the target
         far = np.array([0.03, 0.62, 0.0])
         goal = Goal(client, roslibpy.Message(M.motion_goal("start", [far + origin], speed_m_per_s=0.05)))
         goal.send()
-        time.sleep(0.4)
+        assert wait_twin_time(es, 0.4)
         goal.cancel()
         assert wait_for(lambda: goal.is_finished)
         assert goal.status["status"] == M.PREEMPTED
-        time.sleep(0.3)
+        assert wait_twin_time(es, 0.3)
         held = _hand(es, origin)
         assert 0.52 + 0.005 < held[1] < 0.62 - 0.03
-        time.sleep(0.3)
+        assert wait_twin_time(es, 0.3)
         assert _hand(es, origin) == pytest.approx(held, abs=5e-4)  # holding
 
         # the command timeout: heartbeats stop mid-segment, the goal aborts and the arm holds
         goal = Goal(client, roslibpy.Message(M.motion_goal("start", [far + origin], speed_m_per_s=0.05)))
         goal.send()
-        time.sleep(0.2)
+        assert wait_twin_time(es, 0.2)
         stop.set()
         assert wait_for(lambda: goal.is_finished, timeout=3.0)
         assert goal.status["status"] == M.ABORTED
-        time.sleep(0.3)
+        assert wait_twin_time(es, 0.3)
         held = _hand(es, origin)
-        time.sleep(0.3)
+        assert wait_twin_time(es, 0.3)
         assert _hand(es, origin) == pytest.approx(held, abs=5e-4)
         assert held[1] < far[1] - 0.02  # stopped well short of the target
     finally:

@@ -4,7 +4,7 @@ law's model, each mismatch against its closed form.
 Independent references: the numpy URDF chain of ``test_dart_sawyer`` (kinematics, M(q), g(q),
 Lambda(q), no DART), hand-computed payload values, a 1-DOF sampled-data model of the 1 kHz
 impedance loop with a torque delay, and the reference trajectory recorded on main before the
-plant was split from the model (``tests/data/dart_ideal_reference.json``).
+plant was split from the model (``tests/data/dart_ideal_reference.json``), to rounding.
 """
 
 from __future__ import annotations
@@ -64,17 +64,30 @@ def payload(mass, com_z, ixx=0.0, izz=0.0):
             "payload_inertia_yy_kg_m2": ixx, "payload_inertia_zz_kg_m2": izz}
 
 
-# -- the ideal preset is the component as it was, to the bit ------------------------------
+# -- the ideal preset is the component as it was, to rounding ------------------------------
+#: The compiled law (impedance_kernel, issue 10) sums in another order than the numpy law that
+#: recorded the reference, so samples differ by rounding only: measured 2.4e-15 (m, m/s, rad)
+#: and 5.7e-13 N m over the 400 control steps. The closed loop contracts, so rounding does not
+#: grow; a modelling change (one gain, one mass) moves these figures by >= 1e-6.
+OUTPUT_ATOL, TORQUE_ATOL_N_M = 1e-12, 1e-10
+
+
+def _hex_floats(rows):
+    return np.array([[float.fromhex(v) for v in rows[k]] for k in sorted(rows, key=int)])
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 @pytest.mark.parametrize("extra", [{}, {"plant": "ideal"}], ids=["default", "plant=ideal"])
-def test_ideal_preset_reproduces_the_trajectory_recorded_on_main_to_the_bit(case, extra):
+def test_ideal_preset_reproduces_the_trajectory_recorded_on_main_to_rounding(case, extra):
     reference = json.loads((DATA / "dart_ideal_reference.json").read_text())["cases"][case]
     got = json.loads(json.dumps(trajectory({**CASES[case], **extra})))  # the file's form: keys are strings
-    assert got["outputs"] == reference["outputs"]  # float.hex of every kept sample
-    assert got["last_torque"] == reference["last_torque"]
-    assert got["max_abs_torque"] == reference["max_abs_torque"]
+    assert sorted(got["outputs"]) == sorted(reference["outputs"])
+    np.testing.assert_allclose(_hex_floats(got["outputs"]), _hex_floats(reference["outputs"]), rtol=0, atol=OUTPUT_ATOL)
+    np.testing.assert_allclose(_hex_floats(got["last_torque"]), _hex_floats(reference["last_torque"]),
+                               rtol=0, atol=TORQUE_ATOL_N_M)
+    np.testing.assert_allclose([float.fromhex(v) for v in got["max_abs_torque"]],
+                               [float.fromhex(v) for v in reference["max_abs_torque"]], rtol=0, atol=TORQUE_ATOL_N_M)
     assert got["saturated_steps"] == reference["saturated_steps"] > 0
-    assert got["sha256"] == reference["sha256"]  # every sample of the run
 
 
 # -- the plant's masses --------------------------------------------------------------------

@@ -50,6 +50,7 @@ from .array_exchange import ArrayExchange
 from ..errors import ComponentError, ConfigError
 from . import robot_plant
 from .dart_log import DartWarnings
+from .impedance_kernel import NOT_POSITIVE_DEFINITE, SATURATED, hand_outputs, impedance_torque
 from .protocol import Component, ComponentDescription, Port
 from .sawyer_model import DEFAULT_URDF, JOINT_NAMES, IKError, SawyerModel, apply_plant_dynamics, load_skeleton
 
@@ -216,6 +217,8 @@ class DartSawyer(Component, ArrayExchange):
         self._rate_gain = np.concatenate((np.full(3, ko_d), kv))  # times J dq = [omega; v]
         self._posture_offset = kn_p * self.q_start  # x = kn_p (q_0 - q) - kn_d dq, tau_0 = M x
         self._kn_p, self._kn_d = np.full(7, kn_p), np.full(7, kn_d)
+        # the same constants for the compiled law (impedance_kernel): [rate gain; kn_p q_0; kn_p; kn_d]
+        self._kernel_gains = np.concatenate((self._rate_gain, self._posture_offset, [kn_p, kn_d]))
         # The 15 inputs (``_INPUT_NAMES`` order) -> [c; f] (two 6-vectors, DART row order):
         # c = [0; K_p p_r + K_v v_r] (the reference part of -K_v e' - K_p e, p_r in the base
         # frame) and f = [0; F_h,meas] in tracking mode, else 0.
@@ -300,6 +303,10 @@ class DartSawyer(Component, ArrayExchange):
         skel.setPositions(self.q_start)
         skel.setVelocities(np.zeros(7))
         self._world.addSkeleton(skel)
+        # One skeleton with self-collision off: no contact can arise, so its shapes leave the
+        # collision group and World.step skips a collision pass that finds nothing (~2 us of ~14 us;
+        # the trajectory is the same to the bit: tests/test_dart_sawyer.py). Joint limits stay enforced.
+        self._world.getConstraintSolver().getCollisionGroup().removeShapeFramesOf(skel)
         self.sim = SawyerModel(skeleton=skel)  # current-state queries on the simulated arm
         self._skel, self._hand = skel, skel.getBodyNode("right_hand")
         self._frame = dart.dynamics.Frame.World()
@@ -316,10 +323,13 @@ class DartSawyer(Component, ArrayExchange):
         self._dynamics_calls = (law_skel.getInvMassMatrix, law_hand.getJacobianClassicDeriv,
                                 law_skel.setAccelerations, law_skel.computeInverseDynamics, law_skel.getForces,
                                 self._frame)
+        #: the three DART queries of the compiled law (impedance_kernel): M(q), dJ, c(q, dq) + g(q)
+        self._kernel_queries = (law_skel.getMassMatrix, law_hand.getJacobianClassicDeriv,
+                                law_skel.getCoriolisAndGravityForces)
         self._zero3 = np.zeros(3)
         # the calls and constants of one ideal-plant control step, bound once (one tuple unpack)
-        self._ideal_calls = (skel.setForces, hand.setExtForce, self._world.step, self._law, self.effort_limits,
-                             self._zero3)
+        self._ideal_calls = (skel.setForces, hand.setExtForce, self._world.step, self.effort_limits, self._zero3)
+        self._no_max = np.full(7, np.inf)  # a running maximum the compiled law never raises (plant loop)
         self._state = self._read_state()
         self.t = t0
         self.last_torque = np.array(self.model.gravity(self.q_start))
@@ -357,10 +367,8 @@ class DartSawyer(Component, ArrayExchange):
 
     def get_outputs(self) -> dict[str, float]:
         self._require_initialized()
-        q, dq, jac, pose = self._state
-        pos = pose[:3, 3] - self.origin
-        vel = jac[3:].dot(dq)  # J_v dq: the hand's linear velocity (= getLinearVelocity(World, World))
-        return dict(zip(_OUTPUT_NAMES, [*pos.tolist(), *vel.tolist(), *q.tolist()]))
+        # velocity: J_v dq, the hand's linear velocity (= getLinearVelocity(World, World))
+        return dict(zip(_OUTPUT_NAMES, hand_outputs(*self._state, self.origin).tolist()))
 
     # -- exchange by position (array_exchange): the same values without per-step dicts ----------
     def input_setter(self, names):
@@ -386,8 +394,7 @@ class DartSawyer(Component, ArrayExchange):
     def output_values(self) -> list:
         """``get_outputs()`` as a list in ``_OUTPUT_NAMES`` order."""
         self._require_initialized()
-        q, dq, jac, pose = self._state
-        return [*(pose[:3, 3] - self.origin).tolist(), *jac[3:].dot(dq).tolist(), *q.tolist()]
+        return hand_outputs(*self._state, self.origin).tolist()
 
     def do_step(self, t: float, h: float) -> None:
         """Run ``round(h / control_period_s)`` DART steps; ``h`` must be a multiple of the period.
@@ -407,8 +414,8 @@ class DartSawyer(Component, ArrayExchange):
             raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
         if self._law_dirty:
             self._law_held = self._law_inputs(self._u.copy())[:3]
+            self._kernel_held = np.concatenate(self._law_held)  # [c; a_r; f], impedance_kernel's layout
             self._law_dirty = False
-        c, acc, f = self._law_held
         f_ext = self._f_ext  # a view of the held inputs: setExtForce copies it, nothing sets it meanwhile
         # World.step clears the external forces, so a zero force needs no setExtForce call.
         apply_force = np.count_nonzero(f_ext) != 0
@@ -417,9 +424,9 @@ class DartSawyer(Component, ArrayExchange):
         with warnings:
             try:
                 if self._plant_ideal:
-                    self._steps_ideal(t, self._n, c, acc, f, f_ext, apply_force)
+                    self._steps_ideal(t, self._n, f_ext, apply_force)
                 else:
-                    self._steps_plant(t, self._n, c, acc, f, f_ext, apply_force)
+                    self._steps_plant(t, self._n, f_ext, apply_force)
             except ComponentError as exc:
                 law_error = exc
         if warnings.latest:
@@ -439,34 +446,48 @@ class DartSawyer(Component, ArrayExchange):
         return ComponentError(self.name, t, f"control law torque is not finite ({tau.tolist()}); "
                               f"{'non-finite inputs: ' + inputs if inputs else 'every input finite'}")
 
-    def _steps_ideal(self, t, n, c, acc, f, f_ext, apply_force) -> None:
-        """``n`` control steps with plant = model (the component's original loop, bit for bit)."""
-        set_forces, set_ext_force, step, law, limits, zero3 = self._ideal_calls
+    def _steps_ideal(self, t, n, f_ext, apply_force) -> None:
+        """``n`` control steps with plant = model: the compiled law (``impedance_kernel``), clipped."""
+        set_forces, set_ext_force, step, limits, zero3 = self._ideal_calls
         positions, velocities, jacobian, transform, world = self._state_calls  # _read_state, inlined
-        state, max_abs = self._state, self.max_abs_torque
+        mass_matrix, jacobian_deriv, coriolis_gravity = self._kernel_queries
+        held, pose_gain, gains, max_abs = self._kernel_held, self._pose_gain, self._kernel_gains, self.max_abs_torque
+        q, dq, jac, pose = self._state
         for _ in range(n):
-            tau = law(state, c, acc, f)
-            abs_tau = np.abs(tau)
-            # np.clip(tau, -limits, limits) != tau exactly when this count is < 7 (NaN included);
-            # the count is cheaper than clipping and comparing every step.
-            if np.count_nonzero(abs_tau <= limits) != 7:
-                if not np.all(np.isfinite(tau)):
-                    self._state = state
-                    raise self._torque_not_finite(t, tau)
-                tau = np.clip(tau, -limits, limits)
-                abs_tau = np.abs(tau)
-                self.saturated_steps += 1
+            tau, status = impedance_torque(q, dq, jac, pose, mass_matrix(), jacobian_deriv(world), coriolis_gravity(),
+                                           held, pose_gain, gains, limits, max_abs)
+            if status:
+                tau = self._irregular_torque(t, (q, dq, jac, pose), tau, status, max_abs)
             set_forces(tau)
             if apply_force:
                 set_ext_force(f_ext, zero3, False, True)  # world-frame force at the hand origin
             step()
-            state = positions(), velocities(), jacobian(world), transform().matrix()
+            q, dq, jac, pose = positions(), velocities(), jacobian(world), transform().matrix()
             self.last_torque = tau
-            np.maximum(max_abs, abs_tau, out=max_abs)
         self.last_command = self.last_torque
-        self._state = state
+        self._state = q, dq, jac, pose
 
-    def _steps_plant(self, t, n, c, acc, f, f_ext, apply_force) -> None:
+    def _irregular_torque(self, t, state, tau, status, max_abs) -> np.ndarray:
+        """The compiled law's torque when its status is not OK: counted when clipped; an error
+        when not finite; the numpy law (LU where Cholesky fails) when a matrix was not
+        numerically positive definite (J singular)."""
+        if status == SATURATED:
+            self.saturated_steps += 1
+            return tau
+        if status == NOT_POSITIVE_DEFINITE:
+            tau = self._law(state, *self._law_held)
+            if np.count_nonzero(np.abs(tau) <= self.effort_limits) == 7:
+                np.maximum(max_abs, np.abs(tau), out=max_abs)
+                return tau
+            if np.all(np.isfinite(tau)):
+                tau = np.clip(tau, -self.effort_limits, self.effort_limits)
+                np.maximum(max_abs, np.abs(tau), out=max_abs)
+                self.saturated_steps += 1
+                return tau
+        self._state = state
+        raise self._torque_not_finite(t, tau)
+
+    def _steps_plant(self, t, n, f_ext, apply_force) -> None:
         """``n`` control steps of the law on its model driving the plant (``robot_plant``).
 
         Per step: the law's torque from the plant's state (the law's model set to it), clipped
@@ -475,7 +496,9 @@ class DartSawyer(Component, ArrayExchange):
         friction acts as DART joint damping (``robot_plant.SmoothFriction``).
         """
         set_forces, set_ext_force, step = self._skel.setForces, self._hand.setExtForce, self._world.step
-        law, read_state, limits, zero3 = self._law, self._read_state, self.effort_limits, self._zero3
+        read_state, limits, zero3 = self._read_state, self.effort_limits, self._zero3
+        mass_matrix, jacobian_deriv, coriolis_gravity = self._kernel_queries
+        held, pose_gain, gains, no_max, world = self._kernel_held, self._pose_gain, self._kernel_gains, self._no_max, self._frame
         sync, delay, noise, friction = self._sync_law_model, self._delay, self._noise, self._friction
         sigma = self.plant.noise_sigma_N_m
         state = self._state
@@ -483,13 +506,10 @@ class DartSawyer(Component, ArrayExchange):
             if sync is not None:
                 sync[0](state[0])
                 sync[1](state[1])
-            tau = law(state, c, acc, f)
-            if np.count_nonzero(np.abs(tau) <= limits) != 7:
-                if not np.all(np.isfinite(tau)):
-                    self._state = state
-                    raise self._torque_not_finite(t, tau)
-                tau = np.clip(tau, -limits, limits)
-                self.saturated_steps += 1
+            tau, status = impedance_torque(*state, mass_matrix(), jacobian_deriv(world), coriolis_gravity(),
+                                           held, pose_gain, gains, limits, no_max)
+            if status:
+                tau = self._irregular_torque(t, state, tau, status, no_max)
             self.last_command = tau
             if delay is not None:
                 delay.append(tau)

@@ -679,6 +679,17 @@ class FmuComponent(Component, ArrayExchange):
                     status = self._raw_setreal(self._c, vr, n_all, buf)
                     if status:
                         self._check("fmi2SetReal", status)
+        elif idx and idx == list(range(idx[0], idx[0] + len(idx))):  # consecutive: views of that range, one call
+            n, offset = len(idx), idx[0]
+            vr_part = (ctypes.c_uint * n).from_buffer(vr, offset * ctypes.sizeof(ctypes.c_uint))
+            buf_part = (ctypes.c_double * n).from_buffer(buf, offset * ctypes.sizeof(ctypes.c_double))
+
+            def set_values(values):
+                buf_part[:] = values  # writes into buf: the held inputs stay whole
+                if self._c is not None:
+                    status = self._raw_setreal(self._c, vr_part, n, buf_part)
+                    if status:
+                        self._check("fmi2SetReal", status)
         else:
             def set_values(values):
                 for i, v in zip(idx, values):

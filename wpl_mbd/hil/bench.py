@@ -32,8 +32,9 @@ MAX_STEP_S, MIN_STEP_S = 0.01, 0.001
 
 def load_bench(path, dry_run: bool, iterations: int | None = None, scenario: str | None = None,
                overrides: dict | None = None) -> BuiltSystem:
-    """The built system; ``scenario`` replaces the system file's (a shorter rehearsal path),
-    ``overrides`` component parameters ("component.parameter" -> value)."""
+    """The built system; ``scenario`` replaces the system file's (a shorter rehearsal path), and
+    so does its iteration count unless ``iterations`` is given; ``overrides`` component parameters
+    ("component.parameter" -> value)."""
     from ..build.from_system_file import with_parameters
 
     spec, scenario_path = load_system_file(path)
@@ -46,6 +47,8 @@ def load_bench(path, dry_run: bool, iterations: int | None = None, scenario: str
         from ..errors import ConfigError
         raise ConfigError(str(path), "system.step_s", step, "a hil run steps at 100 Hz to 1 kHz: 0.001 <= step_s <= 0.01")
     sc = load_scenario(scenario if scenario else scenario_path) if (scenario or scenario_path) else None
+    if scenario and iterations is None:  # the rehearsal scenario's count, not the system file's
+        iterations = sc.scenario.iterations
     with hil_components(dry_run):
         return BuiltSystem(spec, Path(path), sc, None, iterations)
 
