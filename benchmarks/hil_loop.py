@@ -6,7 +6,7 @@ Device "none" is the host's floor: the same master and loop with one constant co
 no device, so a miss there is the machine's (a virtual CPU descheduled by its host, an
 interrupt), not the devices' or the protocol's.
 
-Run: ``python benchmarks/hil_loop.py [seconds per case, default 60] [--rt P]`` (``--rt``: the
+Run: ``python benchmarks/hil_loop.py [seconds per case, default 60] [--rt P] [--rates 100,1000]`` (``--rt``: the
 loop thread SCHED_FIFO at priority P, as ``wpl-mbd hil run --realtime-priority``). Per case: wake-up
 jitter of the communication points (p50, p99, max, ms), deadline misses (a point's work
 ended after the next point was due), and the age of the device data when read (p50/p99,
@@ -100,13 +100,18 @@ def main() -> None:
         i = args.index("--rt")
         priority = int(args[i + 1])
         del args[i:i + 2]
+    rates = (100.0, 1000.0)
+    if "--rates" in args:  # e.g. --rates 100 (repeat the 100 Hz cases alone)
+        i = args.index("--rates")
+        rates = tuple(float(r) for r in args[i + 1].split(","))
+        del args[i:i + 2]
     seconds = float(args[0]) if args else 60.0
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (figures taken under this load)"
           + (f"; loop thread SCHED_FIFO {priority} when permitted" if priority else ""))
     print(f"{'device':10s} {'rate':>7s} {'points':>7s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} {'misses':>7s}"
           f" {'age p50':>8s} {'age p99':>8s} {'device Hz':>9s}")
     for device in ("none", "simulator", "twin"):
-        for rate in (100.0, 1000.0):
+        for rate in rates:
             f = case(device, rate, seconds, priority)
             print(f"{device:10s} {rate:6.0f}Hz {f['points']:7d} {f['jitter_p50_ms']:8.3f} {f['jitter_p99_ms']:8.3f} "
                   f"{f['jitter_max_ms']:8.3f} {f['deadline_misses']:7d} {f['age_p50_ms']:8.2f} {f['age_p99_ms']:8.2f} "

@@ -1,6 +1,6 @@
 """Record the DART Sawyer's trajectory as the code on main computed it before the plant model
 was split from the controller model (issue 15). ``tests/test_robot_plant.py`` checks that the
-``ideal`` preset reproduces these numbers to the bit.
+``ideal`` preset reproduces these numbers (to the bit until the law was compiled, issue 10; now to rounding).
 
 Run once, on the commit named in the output file: ``python tests/data/record_dart_ideal_reference.py``.
 """
