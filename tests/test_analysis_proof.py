@@ -47,6 +47,20 @@ def test_transient_growth_against_the_eigendecomposition():
     assert all(v <= 10.0 * tg["spectral_radius"] ** t + 1e-12 for t, v in enumerate(norms))
 
 
+def test_transient_growth_of_a_divergent_map_is_unbounded_without_overflow():
+    import warnings
+
+    Lam, K = np.eye(2), np.diag([3.0, 0.5])  # I - Lambda K = diag(-2, 0.5): rho = 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow or invalid-value warning on the way
+        tg = pf.transient_growth(Lam, K, 0.05)
+    assert tg["spectral_radius"] == pytest.approx(2.0)
+    assert tg["sup_norm"] == np.inf and tg["iterations_to_ratio_2norm"] is None
+    # the powers were followed while finite: ||A^t||_2 = 2^t, and 2^t > 1e150 first at t = 499
+    assert tg["norms_first"][:50] == pytest.approx([2.0**t for t in range(50)])
+    assert tg["sup_at_iteration"] == 499
+
+
 def test_common_lyapunov_over_a_stiffness_interval():
     Lam = 0.005 * np.eye(1)
     ok = pf.common_lyapunov(Lam, [np.array([[k]]) for k in (100.0, 250.0, 390.0)])

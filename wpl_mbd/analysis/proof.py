@@ -40,6 +40,9 @@ def transient_growth(Lam: np.ndarray, K: np.ndarray, ratio: float = 0.05, t_max:
         norms.append(float(np.linalg.norm(M, 2)))
         if rho < 1 and norms[-1] < 1e-3 * ratio and len(norms) > 5:
             break
+        if norms[-1] > 1e150:  # growing without bound (rho >= 1): stop before the powers overflow
+            norms[-1] = math.inf
+            break
     norms = np.array(norms)
     above = np.nonzero(norms > ratio)[0]
     t_ratio = int(above[-1] + 1) if above.size and above[-1] + 1 < norms.size else (0 if not above.size else None)
