@@ -205,3 +205,21 @@ def test_the_loop_stiffness_equals_the_analysis_of_the_system_file():
     params, _, _ = system_analysis_params(system)  # the analysis module's chain, from the built system
     content = {"system_file": str(system), "swap_specs": {}, "overrides": {}}
     assert loop_stiffness(content, "x", 200.0) == pytest.approx(params.K_h, rel=1e-12)
+
+
+def test_a_case_too_long_for_the_step_budget_is_refused_before_any_case_runs(tmp_path, capsys):
+    """paper-sim-python at step 0.04 s, 2 iterations: a planner speed of 1e-6 m/s makes one case
+    about 1e6 s per metre of path, far past the default budget; ``--max-steps`` lets it through."""
+    from wpl_mbd.cli import main
+    from wpl_mbd.studies.cases import check_budgets
+
+    path = write_study(tmp_path, '[[vary]]\nkey = "scenario.planner.speed_m_per_s"\nvalues = [0.05, 1e-6]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: case 000001: system.step_s = 0.04: the run is too long" in err and "--max-steps" in err
+    assert not (out / "cases").exists()  # nothing ran
+    study = expand(path)
+    check_budgets(study, limit=10**12)  # within a limit the user raised
+    with pytest.raises(ConfigError, match="case 000001"):
+        check_budgets(study)

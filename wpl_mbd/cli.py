@@ -415,7 +415,7 @@ def _run_sweep(study, out: Path, workers, scheduler, limit, no_progress: bool, r
 
 
 def cmd_sweep(args) -> int:
-    from .studies.cases import expand
+    from .studies.cases import check_budgets, expand
 
     if args.scheduler:  # a bad address is an error before the study is built
         from .studies.executors import DaskCluster
@@ -423,6 +423,8 @@ def cmd_sweep(args) -> int:
         DaskCluster(args.scheduler, args.workers)
     study = expand(args.study)  # validated and pre-built before any case runs
     out = Path(args.out or f"results/studies/{study.name}")
+    if not args.summarize:
+        check_budgets(study, args.max_steps)  # every case's length, before any case runs
     if args.summarize:
         from .studies.summary import write_summary
 
@@ -556,6 +558,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-failed", action="store_true", help="run the cases recorded as failed again")
     p.add_argument("--summarize", action="store_true", help="only write the summary of what --out holds")
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+    _max_steps_option(p)
     p.set_defaults(func=cmd_sweep)
 
     from .hil.cli import add_parser as add_hil_parser

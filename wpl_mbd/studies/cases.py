@@ -289,3 +289,27 @@ def _release(built) -> None:
             comp.terminate()
         except Exception:
             pass
+
+
+def check_budgets(study: Study, limit: int | None = None) -> None:
+    """Every case's expected steps within ``limit`` (``build.budget``, default DEFAULT_MAX_STEPS),
+    checked per distinct scenario variant and iteration count before any case runs."""
+    from ..build.budget import check_budget, system_budget
+    from ..config.scenario import load_scenario
+    from ..config.system_file import load_system_file
+    from .case_run import apply_scenario_overrides
+
+    spec, scenario_path = load_system_file(study.system_file)
+    base = load_scenario(scenario_path) if scenario_path is not None else None
+    file, checked = str(study.file), set()
+    for case in study.cases:
+        c = case["content"]
+        key = (json.dumps(c["scenario_overrides"], sort_keys=True), c["iterations"])
+        if key in checked:
+            continue
+        checked.add(key)
+        scenario = apply_scenario_overrides(base, c["scenario_overrides"], file) if base is not None else None
+        try:
+            check_budget(system_budget(spec, scenario, str(study.system_file), c["iterations"]), limit)
+        except ConfigError as exc:
+            raise ConfigError(file, f"case {case['case_id']}: {exc.key}", exc.value, exc.allowed) from None
