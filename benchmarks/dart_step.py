@@ -44,27 +44,53 @@ def bench(seconds: float, h: float, plant: str = "ideal") -> float:
 
 
 def bench_dart_alone(seconds: float, timer=time.perf_counter, ext_force: bool = False) -> float:
-    """World.step plus the queries of one control step; gravity torque with a small wobble.
-    ``timer``: the clock (``time.process_time`` for CPU time); ``ext_force``: also the
-    ``setExtForce`` of a human force at the hand (as in a co-simulation with a human)."""
+    """World.step plus the queries of one control step, the arm held near its start pose.
+
+    The torques are those of a joint PD about the start pose (scaled by M, plus c + g), with a small wobble,
+    computed in an untimed first pass; the timed pass replays them from the same start (DART is
+    deterministic, so the arm moves as in the first pass: held, away from its joint limits, whose
+    constraint solving would otherwise be timed too). ``timer``: the clock (``time.process_time``
+    for CPU time); ``ext_force``: also the ``setExtForce`` of a human force at the hand (as in a
+    co-simulation with a human)."""
     robot = DartSawyer("robot")
     world = dart.simulation.World()
     world.setTimeStep(robot.period)
     world.setGravity(np.array([0.0, 0.0, -9.81]))
     skel = load_skeleton(DEFAULT_URDF)
-    skel.setPositions(robot.q_start)
     world.addSkeleton(skel)
     world.getConstraintSolver().getCollisionGroup().removeShapeFramesOf(skel)  # as the component's world
     hand, frame = skel.getBodyNode("right_hand"), dart.dynamics.Frame.World()
-    hold = np.array(robot.model.gravity(robot.q_start))
     n = round(seconds / robot.period)
-    wobble = np.sin(np.arange(n) * robot.period * 2 * math.pi)[:, None] * np.full(7, 0.5)
+    wobble = np.sin(np.arange(n) * robot.period * 2 * math.pi)[:, None] * np.full(7, 0.5)  # rad/s2
     force, zero3 = np.array([0.1, 1.0, 0.0]), np.zeros(3)
+    q0 = np.array(robot.q_start)
+
+    def restart():
+        skel.setPositions(q0)
+        skel.setVelocities(np.zeros(7))
+        world.reset()  # time 0, same state: the replay is the first pass again
+
+    restart()
+    torques = np.empty((n, 7))
+    for k in range(n):  # untimed: the holding torques
+        q, dq = skel.getPositions(), skel.getVelocities()
+        x = 158.0 * (q0 - q) - 25.1 * dq + wobble[k]  # (2 pi 2 Hz)^2, 2 x 2 pi 2 Hz: critically damped at 2 Hz
+        torques[k] = skel.getMassMatrix().dot(x) + skel.getCoriolisAndGravityForces()
+        if ext_force:  # held against the hand's force too
+            torques[k] -= np.asarray(hand.getLinearJacobian(frame)).T.dot(force)
+        skel.setForces(torques[k])
+        if ext_force:
+            hand.setExtForce(force, zero3, False, True)
+        world.step()
+    drift = float(np.max(np.abs(skel.getPositions() - q0)))
+    if drift > 0.05:
+        raise RuntimeError(f"the holding torques let the arm drift {drift:.3f} rad from its start pose")
+    restart()
     start = timer()
     for k in range(n):
         skel.getPositions(), skel.getVelocities(), hand.getJacobian(frame), hand.getTransform().matrix()
         skel.getMassMatrix(), hand.getJacobianClassicDeriv(frame), skel.getCoriolisAndGravityForces()
-        skel.setForces(hold + wobble[k])
+        skel.setForces(torques[k])
         if ext_force:
             hand.setExtForce(force, zero3, False, True)
         world.step()
@@ -126,7 +152,7 @@ def bench_split(seconds: float, repeats: int = 3) -> None:
           f"(setters, do_step, output_values), DART's own calls {dart_alone * 1e6:.1f} us "
           f"({component / dart_alone:.2f}x, aim <= 1.5x); of the difference {(component - dart_alone) * 1e6:.1f} us, "
           f"timed alone (warm caches: lower bounds of their cost in the loop): the compiled law's call {(law - law_dart) * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
-          f"the rest (protocol, clipping, checks, cache misses) {(component - dart_alone - law + law_dart - capture) * 1e6:.1f} us")
+          f"the rest (protocol, checks, cache misses) {(component - dart_alone - law + law_dart - capture) * 1e6:.1f} us")
 
 
 if __name__ == "__main__":

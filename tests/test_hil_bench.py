@@ -86,7 +86,11 @@ def test_the_force_limit_cannot_exceed_the_iso_ts_15066_hand_value(value, code, 
 def test_a_rehearsal_scenario_brings_its_own_iteration_count():
     """--scenario replaces the path and its iteration count (hil-rehearsal: 3) unless --iterations
     is given; without it the system file's (5) holds. Nothing connects: only the build."""
-    assert load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True).iterations == 5
-    assert load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True, scenario=str(REHEARSAL)).iterations == 3
-    assert load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True, iterations=2,
-                      scenario=str(REHEARSAL)).iterations == 2
+    from wpl_mbd.hil.bench import preflight_text
+
+    cases = [({}, 5, "the system file"), ({"scenario": str(REHEARSAL)}, 3, f"the scenario {REHEARSAL}"),
+             ({"iterations": 2, "scenario": str(REHEARSAL)}, 2, "--iterations")]
+    for kwargs, count, source in cases:
+        built = load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True, **kwargs)
+        assert built.iterations == count
+        assert f"{count} iterations (from {source})" in preflight_text(built, [], True)

@@ -107,3 +107,44 @@ def test_hand_outputs_are_position_minus_origin_linear_velocity_and_angles(robot
         np.testing.assert_allclose(out[3:6], np.array(robot._hand.getLinearVelocity(robot._frame, robot._frame)),
                                    rtol=0, atol=1e-12)
         np.testing.assert_array_equal(out[6:], q)
+
+
+def _python(code: str) -> str:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_initialize_compiles_the_loops_signatures_so_the_first_step_compiles_nothing():
+    out = _python(
+        "from wpl_mbd.components.dart_sawyer import DartSawyer\n"
+        "from wpl_mbd.components.impedance_kernel import impedance_torque, hand_outputs\n"
+        "r = DartSawyer('robot'); r.initialize(0.0)\n"
+        "before = (len(impedance_torque.signatures), len(hand_outputs.signatures))\n"
+        "r.set_inputs({'ref_pos_x_m': 0.0, 'ref_pos_y_m': 0.5, 'ref_pos_z_m': 0.0, 'ext_force_x_N': 1.0})\n"
+        "r.do_step(0.0, 0.001); r.output_values(); r.get_outputs()\n"
+        "print(before, (len(impedance_torque.signatures), len(hand_outputs.signatures)))\n")
+    assert out.split() == ["(1,", "1)", "(1,", "1)"]
+
+
+def test_without_a_writable_cache_the_law_is_compiled_in_process():
+    """numba's ``cache=True`` raises RuntimeError where no cache folder is writable (a read-only
+    install without a home); the kernel then compiles without caching."""
+    out = _python(
+        "import numba\n"
+        "real = numba.njit\n"
+        "def njit(*a, cache=False, **k):\n"
+        "    if cache:\n"
+        "        raise RuntimeError(\"cannot cache function 'f': no locator available for file 'x'\")\n"
+        "    return real(*a, **k)\n"
+        "numba.njit = njit\n"
+        "import numpy as np\n"
+        "from wpl_mbd.components import impedance_kernel as k\n"
+        "q = np.arange(7.0); pose = np.eye(4); pose[:3, 3] = (1, 2, 3)\n"
+        "jac = np.ones((6, 7))\n"
+        "print(k.hand_outputs(q, np.ones(7), jac, pose, np.zeros(3)).tolist()[:6], k.hand_outputs._cache.__class__.__name__)\n")
+    assert out.split("]")[0] == "[1.0, 2.0, 3.0, 7.0, 7.0, 7.0"
+    assert "NullCache" in out

@@ -88,6 +88,12 @@ def test_ideal_preset_reproduces_the_trajectory_recorded_on_main_to_rounding(cas
     np.testing.assert_allclose([float.fromhex(v) for v in got["max_abs_torque"]],
                                [float.fromhex(v) for v in reference["max_abs_torque"]], rtol=0, atol=TORQUE_ATOL_N_M)
     assert got["saturated_steps"] == reference["saturated_steps"] > 0
+    # every communication step, not only the kept samples (outputs, then the 7 torques)
+    n_out = len(DartSawyer.description.output_names)
+    every, every_ref = (np.array([[float.fromhex(v) for v in row] for row in r["rows"]]) for r in (got, reference))
+    assert every.shape == every_ref.shape == (220, n_out + 7)
+    np.testing.assert_allclose(every[:, :n_out], every_ref[:, :n_out], rtol=0, atol=OUTPUT_ATOL)
+    np.testing.assert_allclose(every[:, n_out:], every_ref[:, n_out:], rtol=0, atol=TORQUE_ATOL_N_M)
 
 
 # -- the plant's masses --------------------------------------------------------------------

@@ -46,7 +46,7 @@ def trajectory(parameters: dict) -> dict:
     r = DartSawyer("robot", **parameters)
     r.initialize(0.0)
     names = DartSawyer.description.output_names
-    outputs, torques, digest, k = {}, {}, hashlib.sha256(), 0
+    outputs, torques, digest, k, rows = {}, {}, hashlib.sha256(), 0, []
     steps = [(H, 1)] * 200 + [(10 * H, 10)] * 20
     for i, (h, n) in enumerate(steps):
         r.set_inputs(schedule(k))
@@ -54,10 +54,11 @@ def trajectory(parameters: dict) -> dict:
         k += n
         row = np.array([r.get_outputs()[name] for name in names] + list(r.last_torque), dtype=np.float64)
         digest.update(row.tobytes())
+        rows.append([float(v).hex() for v in row])
         if i % 10 == 9 or i == len(steps) - 1:
             outputs[i] = [float(v).hex() for v in row[:len(names)]]
             torques[i] = [float(v).hex() for v in row[len(names):]]
-    return {"outputs": outputs, "last_torque": torques, "sha256": digest.hexdigest(),
+    return {"outputs": outputs, "last_torque": torques, "sha256": digest.hexdigest(), "rows": rows,
             "saturated_steps": r.saturated_steps,
             "max_abs_torque": [float(v).hex() for v in r.max_abs_torque]}
 

@@ -166,7 +166,7 @@ class DartSawyer(Component, ArrayExchange):
     def __init__(self, name: str, **parameters) -> None:
         super().__init__(name)
         self.parameters = self._validate(parameters)
-        self._plant_ideal = self.plant.ideal  # plant = model: the original loop, bit for bit
+        self._plant_ideal = self.plant.ideal  # plant = model: the short loop (no law model to sync, no plant effects)
         p = self.parameters
         self.mode = p["mode"]
         self.period = p["control_period_s"]
@@ -331,6 +331,7 @@ class DartSawyer(Component, ArrayExchange):
         self._ideal_calls = (skel.setForces, hand.setExtForce, self._world.step, self.effort_limits, self._zero3)
         self._no_max = np.full(7, np.inf)  # a running maximum the compiled law never raises (plant loop)
         self._state = self._read_state()
+        self._warm_up_compiled_law()
         self.t = t0
         self.last_torque = np.array(self.model.gravity(self.q_start))
         self.last_command = self.last_torque
@@ -466,6 +467,15 @@ class DartSawyer(Component, ArrayExchange):
             self.last_torque = tau
         self.last_command = self.last_torque
         self._state = q, dq, jac, pose
+
+    def _warm_up_compiled_law(self) -> None:
+        """Call the compiled law and outputs once with the loop's argument types, so that numba
+        compiles (about 1.5 s with an empty cache) or loads them (~0.15 s) here, not in the first
+        ``do_step`` (a real-time loop would miss its first deadlines)."""
+        mass_matrix, jacobian_deriv, coriolis_gravity = self._kernel_queries
+        impedance_torque(*self._state, mass_matrix(), jacobian_deriv(self._frame), coriolis_gravity(), np.zeros(15),
+                         self._pose_gain, self._kernel_gains, self.effort_limits, np.zeros(7))
+        hand_outputs(*self._state, self.origin)
 
     def _irregular_torque(self, t, state, tau, status, max_abs) -> np.ndarray:
         """The compiled law's torque when its status is not OK: counted when clipped; an error

@@ -692,6 +692,8 @@ class FmuComponent(Component, ArrayExchange):
                         self._check("fmi2SetReal", status)
         else:
             def set_values(values):
+                if len(values) != len(idx):  # as the slice paths: no silent truncation
+                    raise ValueError(f"{len(values)} values for the {len(idx)} inputs {list(names)}")
                 for i, v in zip(idx, values):
                     buf[i] = v
                 if self._c is not None:

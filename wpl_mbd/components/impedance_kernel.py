@@ -7,8 +7,9 @@ DART inputs are the state (q, dq, J, T) and three queries: ``M(q)`` (``getMassMa
 ``dJ`` (``getJacobianClassicDeriv``) and ``c + g`` (``getCoriolisAndGravityForces``). With
 ``M`` at hand, ``M^-1 J^T`` is a Cholesky solve here and ``tau_0 = M x`` a product, so the law
 needs neither ``getInvMassMatrix`` nor DART's inverse-dynamics pass. Same math as ``_law``;
-the sums run in another order, so the torques agree with it to rounding (~1e-13 relative),
-not to the bit (tests/test_impedance_kernel.py).
+the sums run in another order, so the torques agree with it to rounding, not to the bit:
+~1e-13 relative where the arm works, up to ~1e-8 near a singular J, where both are rounding
+amplified by the conditioning (tests/test_impedance_kernel.py).
 
 Layout (DART's row order for 6-D task quantities: angular rows 0:3, linear rows 3:6):
 ``held`` = [c (6); a_r (3); f (6)] from ``DartSawyer._law_inputs``; ``pose_gain`` the 6x16
@@ -21,11 +22,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
+def _compiled(**options):
+    """``numba.njit`` with its on-disk cache (``NUMBA_CACHE_DIR``, else beside this file, else
+    ``~/.cache/numba``); without the cache where none of them is writable (compiled per process)."""
+    def decorate(function):
+        try:
+            return njit(cache=True, **options)(function)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            return njit(**options)(function)
+    return decorate
+
 #: status codes of :func:`impedance_torque`
 OK, SATURATED, NOT_FINITE, NOT_POSITIVE_DEFINITE = 0, 1, 2, 3
 
 
-@njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _cholesky(a, n):
     """Lower Cholesky factor of the leading n x n block of ``a``; ok = False if not positive definite."""
     lower = np.zeros((n, n))
@@ -45,7 +57,7 @@ def _cholesky(a, n):
     return lower, True
 
 
-@njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _solve_into(lower, n, b, col):
     """Solve (L L^T) y = b[:, col] in place."""
     for i in range(n):
@@ -60,7 +72,7 @@ def _solve_into(lower, n, b, col):
         b[i, col] = s / lower[i, i]
 
 
-@njit(cache=True)
+@_compiled()
 def impedance_torque(q, dq, jac, pose, mass, djac, cg, held, pose_gain, gains, limits, max_abs):
     """(tau, status): the law's clipped torque (``max_abs`` updated in place) and a status code.
 
@@ -141,7 +153,7 @@ def impedance_torque(q, dq, jac, pose, mass, djac, cg, held, pose_gain, gains, l
     return tau, status
 
 
-@njit(cache=True)
+@_compiled()
 def hand_outputs(q, dq, jac, pose, origin):
     """The DART Sawyer's 13 outputs from its state: [p - origin (3); J_v dq (3); q (7)]."""
     out = np.empty(13)

@@ -47,10 +47,15 @@ def load_bench(path, dry_run: bool, iterations: int | None = None, scenario: str
         from ..errors import ConfigError
         raise ConfigError(str(path), "system.step_s", step, "a hil run steps at 100 Hz to 1 kHz: 0.001 <= step_s <= 0.01")
     sc = load_scenario(scenario if scenario else scenario_path) if (scenario or scenario_path) else None
+    source = "--iterations" if iterations is not None else "the system file"
     if scenario and iterations is None:  # the rehearsal scenario's count, not the system file's
-        iterations = sc.scenario.iterations
+        iterations, source = sc.scenario.iterations, f"the scenario {scenario}"
     with hil_components(dry_run):
-        return BuiltSystem(spec, Path(path), sc, None, iterations)
+        built = BuiltSystem(spec, Path(path), sc, None, iterations)
+    if iterations is None and not spec.system.iterations:
+        source = "the scenario"
+    built.iterations_source = source
+    return built
 
 
 def hil_components_of(built: BuiltSystem) -> list:
@@ -72,7 +77,7 @@ def preflight_text(built: BuiltSystem, rows: list[dict], dry_run: bool) -> str:
     meta = built.spec.system
     lines = [f"pre-flight: {meta.name} ({'DRY RUN: simulator/twin' if dry_run else 'REAL HARDWARE'}), "
              f"step {meta.step_s * 1e3:g} ms ({1 / meta.step_s:g} Hz), method {built.method}, "
-             f"{built.iterations} iterations"]
+             f"{built.iterations} iterations (from {getattr(built, 'iterations_source', 'the system file')})"]
     for r in rows:
         lines.append(f"  {r['component']:8s} {r['device']}: rate {r['rate_Hz']} Hz, last frame age "
                      f"{r['last_frame_age_s']} s, limits {json.dumps(r['limits'])}"

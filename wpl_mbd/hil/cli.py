@@ -23,7 +23,8 @@ def add_parser(sub) -> None:
     r.add_argument("--yes", action="store_true", help="do not ask for confirmation after the pre-flight")
     r.add_argument("--out", help="output folder (default results/<system>-hil[-dry-run]/)")
     r.add_argument("--iterations", type=int, help="override the number of iterations (>= 1)")
-    r.add_argument("--scenario", help="another scenario file (e.g. a shorter rehearsal path)")
+    r.add_argument("--scenario", help="another scenario file (e.g. a shorter rehearsal path); its iteration count "
+                                      "replaces the system file's unless --iterations is given")
     r.add_argument("--set", action="append", default=[], metavar="COMPONENT.PARAMETER=VALUE",
                    help="override a component parameter (repeatable), e.g. robot.state_limit_s=0.1")
     r.add_argument("--realtime-priority", type=int, default=0, metavar="P",
