@@ -32,7 +32,18 @@ def _timer(function, totals, name):
             return function(*args)
         finally:
             totals[name] += CLOCK() - start
+            totals[name, "calls"] += 1
     return wrapper
+
+
+def timer_bias(n: int = 200000) -> float:
+    """CPU time one wrapped call adds inside its own interval (the clock reads, the wrapper):
+    the mean interval of a wrapped no-op; subtracted per call from the component figures."""
+    totals: dict = defaultdict(float)
+    noop = _timer(lambda *args: None, totals, "noop")
+    for _ in range(n):
+        noop()
+    return totals["noop"] / n
 
 
 def _timed(comp, totals):
@@ -73,19 +84,24 @@ def bench_experiment(seconds: float, system: str = "paper-experiment", base_rate
     wall, cpu = min(r[0] for r in runs), min(r[1] for r in runs)
     steps, h, built = runs[0][3:]
     timed = min((_run(seconds, True, system, base_rate) for _ in range(repeats)), key=lambda r: r[1])
-    cpu_timed, totals = timed[1], timed[2]
+    cpu_timed, counted = timed[1], timed[2]
+    bias = min(timer_bias() for _ in range(3))
+    calls = {name: n for (name, _), n in ((k, v) for k, v in counted.items() if isinstance(k, tuple))}
+    # each component's CPU time less what its timers added inside their intervals
+    totals = {name: t - bias * calls[name] for name, t in counted.items() if not isinstance(name, tuple)}
     rates = ", ".join(f"{n} {built.spec.component_step_s(n) * 1e3:g} ms" for n in built.system.order)
     label = "every component at the base step" if base_rate else ("multi-rate" if built.spec.multi_rate else "one rate")
     print(f"{system}, {label} ({rates}); base step {h * 1e3:g} ms, {seconds:g} s simulated ({steps} steps), "
           f"best of {repeats}")
     print(f"  real-time factor: {seconds / wall:.1f}x wall ({wall / steps * 1e6:.1f} us per base step), "
           f"{seconds / cpu:.1f}x CPU ({cpu / steps * 1e6:.1f} us)")
-    print(f"  share of CPU time (timed run, {cpu_timed / steps * 1e6:.1f} us per base step):")
+    print(f"  share of CPU time (timed run, {cpu_timed / steps * 1e6:.1f} us per base step; the components' figures "
+          f"less their timers' own {bias * 1e6:.2f} us per timed call):")
     for name, t in sorted(totals.items(), key=lambda kv: -kv[1]):
         print(f"    {name:10s} {100 * t / cpu_timed:5.1f} %  ({t / steps * 1e6:6.1f} us per base step)")
     rest = cpu_timed - sum(totals.values())
     print(f"    {'master':10s} {100 * rest / cpu_timed:5.1f} %  ({rest / steps * 1e6:6.1f} us per base step, "
-          "incl. recording and the timers)")
+          "incl. recording and all of the timers' own cost)")
     return {**{name: t / steps for name, t in totals.items()}, "rtf_wall": seconds / wall, "rtf_cpu": seconds / cpu}
 
 
