@@ -28,7 +28,7 @@ def bench(seconds: float, h: float, plant: str = "ideal") -> float:
     robot = DartSawyer("robot", plant=plant)
     robot.initialize(0.0)
     robot.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0})
-    robot.do_step(0.0, h)  # loads (or compiles) the compiled law before the clock starts
+    robot.do_step(0.0, h)  # a warm-up step before the clock starts (initialize already loaded the compiled law)
     robot.initialize(0.0)
     n = round(seconds / h)
     start = time.perf_counter()
@@ -72,8 +72,10 @@ def bench_dart_alone(seconds: float, timer=time.perf_counter, ext_force: bool = 
 
     restart()
     torques = np.empty((n, 7))
+    drift = 0.0
     for k in range(n):  # untimed: the holding torques
         q, dq = skel.getPositions(), skel.getVelocities()
+        drift = max(drift, float(np.max(np.abs(q - q0))))
         x = 158.0 * (q0 - q) - 25.1 * dq + wobble[k]  # (2 pi 2 Hz)^2, 2 x 2 pi 2 Hz: critically damped at 2 Hz
         torques[k] = skel.getMassMatrix().dot(x) + skel.getCoriolisAndGravityForces()
         if ext_force:  # held against the hand's force too
@@ -82,7 +84,7 @@ def bench_dart_alone(seconds: float, timer=time.perf_counter, ext_force: bool = 
         if ext_force:
             hand.setExtForce(force, zero3, False, True)
         world.step()
-    drift = float(np.max(np.abs(skel.getPositions() - q0)))
+    end = np.array(skel.getPositions())
     if drift > 0.05:
         raise RuntimeError(f"the holding torques let the arm drift {drift:.3f} rad from its start pose")
     restart()
@@ -94,7 +96,10 @@ def bench_dart_alone(seconds: float, timer=time.perf_counter, ext_force: bool = 
         if ext_force:
             hand.setExtForce(force, zero3, False, True)
         world.step()
-    return (timer() - start) / n
+    per_step = (timer() - start) / n
+    if not np.array_equal(skel.getPositions(), end):  # outside the clock: the replay was the first pass
+        raise RuntimeError("the timed pass did not replay the first pass")
+    return per_step
 
 
 def bench_exchange(seconds: float, timer=time.process_time) -> float:
