@@ -15,7 +15,6 @@ from __future__ import annotations
 import gc
 import os
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -113,19 +112,10 @@ class RealtimeMaster(Master):
             gc.unfreeze()
             sys.setswitchinterval(previous)
             if policy is not None:
-                own, others = policy
-                os.sched_setscheduler(0, *own)
-                for tid, *rest in others:
-                    try:
-                        os.sched_setscheduler(tid, *rest)
-                    except OSError:  # ended meanwhile
-                        pass
+                os.sched_setscheduler(0, *policy)
 
     def _raise_priority(self):
-        """SCHED_FIFO at ``realtime_priority`` for this thread (Linux, needs the right), and one
-        below it for the process's other threads (the device readers, roslibpy's): a thread that
-        holds the GIL the loop waits for is then not preempted by ordinary work (priority
-        inversion through the GIL). Returns what to restore."""
+        """SCHED_FIFO at ``realtime_priority`` for this thread (Linux, needs the right); the old policy."""
         if self.realtime_priority <= 0:
             return None
         old = (os.sched_getscheduler(0), os.sched_getparam(0))
@@ -134,21 +124,8 @@ class RealtimeMaster(Master):
         except (PermissionError, OSError) as exc:
             self.priority_applied = f"not applied: {exc}"
             return None
-        others = []
-        below = os.sched_param(max(1, self.realtime_priority - 1))
-        for thread in threading.enumerate():
-            tid = thread.native_id
-            if thread is threading.current_thread() or tid is None:
-                continue
-            try:
-                saved = (tid, os.sched_getscheduler(tid), os.sched_getparam(tid))
-                os.sched_setscheduler(tid, os.SCHED_FIFO, below)
-                others.append(saved)
-            except OSError:  # the thread ended meanwhile
-                pass
-        self.priority_applied = (f"SCHED_FIFO {self.realtime_priority}"
-                                 + (f", {len(others)} other threads at {below.sched_priority}" if others else ""))
-        return old, others
+        self.priority_applied = f"SCHED_FIFO {self.realtime_priority}"
+        return old
 
     def _run(self, max_steps: int, progress) -> int:
         h = self.h
