@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..cosim import Master
-from ..errors import WplError
+from ..errors import ComponentError, WplError
 from .ft300_component import Ft300Component
 from .safety import SafetyMonitor
 from .sawyer_component import SawyerComponent
@@ -100,27 +100,32 @@ class RealtimeMaster(Master):
 
     def run_realtime(self, max_steps: int, progress=None) -> int:
         """Step on the wall clock until a component asks to stop or ``max_steps``."""
-        previous = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        policy = self._raise_priority()
-        self.timing.priority = self.priority_applied
-        gc.collect()
-        gc.freeze()  # the objects of the set-up are not traversed again: no long collector pause mid-run
-        try:
+        previous, policy, frozen = sys.getswitchinterval(), None, False
+        try:  # everything changed here is put back, also after Ctrl-C or an error in the set-up
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+            policy = self._raise_priority()
+            self.timing.priority = self.priority_applied
+            gc.collect()
+            gc.freeze()  # the objects of the set-up are not traversed again: no long collector pause mid-run
+            frozen = True
             return self._run(max_steps, progress)
         finally:
-            gc.unfreeze()
+            if frozen:
+                gc.unfreeze()
             sys.setswitchinterval(previous)
             if policy is not None:
                 os.sched_setscheduler(0, *policy)
 
     def _raise_priority(self):
-        """SCHED_FIFO at ``realtime_priority`` for this thread (Linux, needs the right); the old policy."""
+        """SCHED_FIFO at ``realtime_priority`` for this thread (Linux, needs the right); the old policy.
+
+        With SCHED_RESET_ON_FORK: a thread or process started from the loop during the run
+        begins at the normal policy, not at the loop's real-time priority."""
         if self.realtime_priority <= 0:
             return None
         old = (os.sched_getscheduler(0), os.sched_getparam(0))
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(self.realtime_priority))
         except (PermissionError, OSError) as exc:
             self.priority_applied = f"not applied: {exc}"
             return None
@@ -138,7 +143,7 @@ class RealtimeMaster(Master):
             self.timing.lateness_s.append(woke - due)
             self._current = None
             record = self.steps % self.record_every == 0
-            self._exchange(record)
+            self._guarded(self._exchange, record)  # a component's failure named with where and when
             if self.safety.check(self.values, self._learning()):
                 reason = self.safety.latched
                 self._latch(reason)
@@ -157,7 +162,12 @@ class RealtimeMaster(Master):
                 break
             for comp in self.components:
                 self._current = comp
-                comp.do_step(self.t, h)
+                try:
+                    comp.do_step(self.t, h)
+                except WplError:
+                    raise
+                except Exception as exc:
+                    raise ComponentError(comp.name, self.t, f"do_step failed: {type(exc).__name__}: {exc}") from exc
             self.steps += 1
             self.t = self.t0 + self.steps * h
             k += 1
