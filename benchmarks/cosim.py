@@ -25,14 +25,14 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 CLOCK = time.process_time
 
 
-def _timer(function, totals, name):
+def _timer(function, totals, name, calls):
     def wrapper(*args):
         start = CLOCK()
         try:
             return function(*args)
         finally:
             totals[name] += CLOCK() - start
-            totals[name, "calls"] += 1
+            calls[name] += 1
     return wrapper
 
 
@@ -40,32 +40,33 @@ def timer_bias(n: int = 200000) -> float:
     """CPU time one wrapped call adds inside its own interval (the clock reads, the wrapper):
     the mean interval of a wrapped no-op; subtracted per call from the component figures."""
     totals: dict = defaultdict(float)
-    noop = _timer(lambda *args: None, totals, "noop")
+    noop = _timer(lambda *args: None, totals, "noop", defaultdict(int))
     for _ in range(n):
         noop()
     return totals["noop"] / n
 
 
-def _timed(comp, totals):
+def _timed(comp, totals, calls):
     """Wrap a component's per-step methods (dicts and, where it has them, arrays) with CPU-time accumulators."""
     for method in ("set_inputs", "get_outputs", "do_step", "output_values"):
         if hasattr(comp, method):
-            setattr(comp, method, _timer(getattr(comp, method), totals, comp.name))
+            setattr(comp, method, _timer(getattr(comp, method), totals, comp.name, calls))
     if hasattr(comp, "input_setter"):  # the setters the master resolves once
         inner = comp.input_setter
-        comp.input_setter = lambda names, _inner=inner: _timer(_inner(names), totals, comp.name)
+        comp.input_setter = lambda names, _inner=inner: _timer(_inner(names), totals, comp.name, calls)
 
 
 def _run(seconds: float, timed: bool, system: str = "paper-experiment", base_rate: bool = False):
-    """(wall, CPU) time of ``seconds`` of a system file, the per-component CPU totals if ``timed``."""
+    """(wall, CPU) time of ``seconds`` of a system file; (per-component CPU totals, timed calls) if ``timed``."""
     from wpl_mbd.build import load_system
 
     built = load_system(ROOT / "models" / "systems" / f"{system}.toml", base_rate=base_rate)
     h = built.spec.system.step_s
     totals: dict[str, float] = defaultdict(float)
+    calls: dict[str, int] = defaultdict(int)
     if timed:
         for comp in built.system.components.values():
-            _timed(comp, totals)
+            _timed(comp, totals, calls)
     master = built.master()
     master.initialize(0.0)
     steps = int(round(seconds / h))
@@ -73,7 +74,7 @@ def _run(seconds: float, timed: bool, system: str = "paper-experiment", base_rat
     master.run(steps)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     master.terminate()
-    return wall, cpu, totals, steps, h, built
+    return wall, cpu, (totals, calls), steps, h, built
 
 
 def bench_experiment(seconds: float, system: str = "paper-experiment", base_rate: bool = False,
@@ -84,11 +85,10 @@ def bench_experiment(seconds: float, system: str = "paper-experiment", base_rate
     wall, cpu = min(r[0] for r in runs), min(r[1] for r in runs)
     steps, h, built = runs[0][3:]
     timed = min((_run(seconds, True, system, base_rate) for _ in range(repeats)), key=lambda r: r[1])
-    cpu_timed, counted = timed[1], timed[2]
+    cpu_timed, (measured, calls) = timed[1], timed[2]
     bias = min(timer_bias() for _ in range(3))
-    calls = {name: n for (name, _), n in ((k, v) for k, v in counted.items() if isinstance(k, tuple))}
     # each component's CPU time less what its timers added inside their intervals
-    totals = {name: t - bias * calls[name] for name, t in counted.items() if not isinstance(name, tuple)}
+    totals = {name: t - bias * calls[name] for name, t in measured.items()}
     rates = ", ".join(f"{n} {built.spec.component_step_s(n) * 1e3:g} ms" for n in built.system.order)
     label = "every component at the base step" if base_rate else ("multi-rate" if built.spec.multi_rate else "one rate")
     print(f"{system}, {label} ({rates}); base step {h * 1e3:g} ms, {seconds:g} s simulated ({steps} steps), "

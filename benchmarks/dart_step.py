@@ -140,8 +140,8 @@ def bench_split(seconds: float, repeats: int = 3) -> None:
     for _ in range(20):
         robot.do_step(robot.t, robot.period)
     state, gains = robot._state, robot._kernel_gains
-    queries = tuple(f() for f in robot._kernel_queries[:1]) + (robot._hand.getJacobianClassicDeriv(robot._frame),
-                                                               robot._kernel_queries[2]())
+    mass_matrix, jacobian_deriv, coriolis_gravity = robot._kernel_queries
+    queries = (mass_matrix(), jacobian_deriv(robot._frame), coriolis_gravity())  # computed once, outside the timing
     names = {"robot": robot, "kernel": impedance_torque, "state": state, "queries": queries,
              "held": robot._kernel_held, "gain": robot._pose_gain, "gains": gains,
              "limits": robot.effort_limits, "max_abs": np.zeros(7)}
@@ -150,14 +150,13 @@ def bench_split(seconds: float, repeats: int = 3) -> None:
         return min(repeat(statement, globals=names, number=number, repeat=5, timer=clock)) / number
 
     law = cost("kernel(*state, *queries, held, gain, gains, limits, max_abs)")
-    law_dart = 0.0  # the kernel's DART queries are its arguments, computed once above
     capture = cost("with robot.dart_warnings: pass")
     robot.terminate()
     print(f"split per 1 kHz control step (CPU, best of {repeats}): component {component * 1e6:.1f} us "
           f"(setters, do_step, output_values), DART's own calls {dart_alone * 1e6:.1f} us "
           f"({component / dart_alone:.2f}x, aim <= 1.5x); of the difference {(component - dart_alone) * 1e6:.1f} us, "
-          f"timed alone (warm caches: lower bounds of their cost in the loop): the compiled law's call {(law - law_dart) * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
-          f"the rest (protocol, checks, cache misses) {(component - dart_alone - law + law_dart - capture) * 1e6:.1f} us")
+          f"timed alone (warm caches: lower bounds of their cost in the loop): the compiled law's call {law * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
+          f"the rest (protocol, checks, cache misses) {(component - dart_alone - law - capture) * 1e6:.1f} us")
 
 
 if __name__ == "__main__":

@@ -194,7 +194,7 @@ class DartSawyer(Component, ArrayExchange):
         self._u = np.array([0.0 if port.required else float(port.start) for port in _INPUTS])
         self._f_ext = self._u[9:12]  # the external force, a view (``_u`` is only written in place)
         self._unset = set(_REQUIRED)
-        self._law_dirty, self._law_held = True, None
+        self._law_dirty, self._kernel_held = True, None
         self._checked_h = None  # the last communication step checked, and its number of control steps
         self._world = None
         self._setup_law_constants()
@@ -414,8 +414,7 @@ class DartSawyer(Component, ArrayExchange):
             missing = [k for k in _INPUT_NAMES if k in self._unset]
             raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
         if self._law_dirty:
-            self._law_held = self._law_inputs(self._u.copy())[:3]
-            self._kernel_held = np.concatenate(self._law_held)  # [c; a_r; f], impedance_kernel's layout
+            self._kernel_held = np.concatenate(self._law_inputs(self._u.copy())[:3])  # [c; a_r; f]: impedance_kernel's layout
             self._law_dirty = False
         f_ext = self._f_ext  # a view of the held inputs: setExtForce copies it, nothing sets it meanwhile
         # World.step clears the external forces, so a zero force needs no setExtForce call.
@@ -467,6 +466,12 @@ class DartSawyer(Component, ArrayExchange):
             self.last_torque = tau
         self.last_command = self.last_torque
         self._state = q, dq, jac, pose
+
+    @property
+    def _law_held(self) -> tuple:
+        """(c, a_r, f) of the numpy law: views of the compiled law's held vector."""
+        held = self._kernel_held
+        return held[:6], held[6:9], held[9:]
 
     def _warm_up_compiled_law(self) -> None:
         """Call the compiled law and outputs once with the loop's argument types, so that numba

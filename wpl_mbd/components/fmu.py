@@ -672,14 +672,7 @@ class FmuComponent(Component, ArrayExchange):
                                  f"'{self.info.model_identifier}'; Real inputs: {', '.join(sel)}")
         idx = [self._rin_index[n] for n in names]
         n_all = len(sel)
-        if idx == list(range(n_all)):  # every Real input, in order: one slice assignment
-            def set_values(values):
-                buf[:] = values
-                if self._c is not None:
-                    status = self._raw_setreal(self._c, vr, n_all, buf)
-                    if status:
-                        self._check("fmi2SetReal", status)
-        elif idx and idx == list(range(idx[0], idx[0] + len(idx))):  # consecutive: views of that range, one call
+        if idx and idx == list(range(idx[0], idx[0] + len(idx))):  # consecutive (or all): views of that range, one call
             n, offset = len(idx), idx[0]
             vr_part = (ctypes.c_uint * n).from_buffer(vr, offset * ctypes.sizeof(ctypes.c_uint))
             buf_part = (ctypes.c_double * n).from_buffer(buf, offset * ctypes.sizeof(ctypes.c_double))

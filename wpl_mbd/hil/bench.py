@@ -47,13 +47,14 @@ def load_bench(path, dry_run: bool, iterations: int | None = None, scenario: str
         from ..errors import ConfigError
         raise ConfigError(str(path), "system.step_s", step, "a hil run steps at 100 Hz to 1 kHz: 0.001 <= step_s <= 0.01")
     sc = load_scenario(scenario if scenario else scenario_path) if (scenario or scenario_path) else None
-    source = "--iterations" if iterations is not None else "the system file"
-    if scenario and iterations is None:  # the rehearsal scenario's count, not the system file's
+    if iterations is not None:
+        source = "--iterations"
+    elif scenario:  # the rehearsal scenario's count, not the system file's
         iterations, source = sc.scenario.iterations, f"the scenario {scenario}"
+    else:
+        source = "the system file" if spec.system.iterations else "the scenario"
     with hil_components(dry_run):
         built = BuiltSystem(spec, Path(path), sc, None, iterations)
-    if iterations is None and not spec.system.iterations:
-        source = "the scenario"
     built.iterations_source = source
     return built
 
