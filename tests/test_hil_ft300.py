@@ -147,7 +147,15 @@ def test_split_and_merged_writes_parse(link):
 
 def test_stall_detected_within_two_periods(link):
     sim, drv = link
-    from wpl_mbd.hil.safety import sensor_stale
+    from wpl_mbd.hil import ft300_component
+    from wpl_mbd.hil.safety import SafetyMonitor
+
+    sensor = ft300_component.Ft300Component("sensor", ft300_component.validate_parameters({}, "f", "k"))
+    monitor = SafetyMonitor([sensor], [])
+
+    def stale(age_s):  # the real-time master's check on the component's frame_age_s output
+        values = {"sensor": {"frame_age_s": age_s, **{f"measured_force_{a}_N": 0.0 for a in "xyz"}}}
+        return any("sensor frame" in v for v in monitor.violations(values, False))
 
     sim.stall(30.0)
     time.sleep(0.05)
@@ -155,9 +163,8 @@ def test_stall_detected_within_two_periods(link):
     time.sleep(0.1)
     assert drv.latest() is last  # nothing arrived during the stall
     limit = 2 * PERIOD_S
-    assert not sensor_stale(last.arrival_s, now_s=last.arrival_s + 0.99 * limit, period_s=PERIOD_S)
-    assert sensor_stale(last.arrival_s, now_s=last.arrival_s + 1.01 * limit, period_s=PERIOD_S)
-    assert sensor_stale(last.arrival_s, now_s=time.monotonic(), period_s=PERIOD_S)
+    assert not stale(0.99 * limit) and stale(1.01 * limit)
+    assert stale(time.monotonic() - last.arrival_s)  # this stall, 0.1 s in
 
 
 def test_clean_stop_returns_sensor_to_modbus():

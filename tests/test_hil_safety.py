@@ -71,6 +71,24 @@ def test_target_change_per_update_and_latch(monitor):
     assert m.reset(readings(), True) and m.latched is None
 
 
+def test_the_robot_sends_only_the_target_the_monitor_checked(monitor):
+    """The controller steps before the robot and may re-plan in between: that target is not sent
+    at this point; it is checked (and here, 0.1 m away, latched) at the next."""
+    m, r = monitor
+    sent = []
+    r._publish = lambda topic, msg: None  # no rosbridge: only the segments matter here
+    r._send_segment = lambda end, speed: (sent.append(end.copy()), setattr(r, "_goal_end", end))
+    target = [np.array([0.0, 0.5, 0.0])]
+    r.segment_source = lambda: (target[0], 0.05)
+    assert m.check(readings(), True) is None
+    target[0] = np.array([0.0, 0.6, 0.0])  # planned after the check, 0.1 m from the checked one
+    r.do_step(0.0, 0.01)
+    assert [e.tolist() for e in sent] == [[0.0, 0.5, 0.0]]  # the checked one, not the new one
+    assert "target moved 0.1000 m" in m.check(readings(), True)
+    r.do_step(0.01, 0.01)
+    assert len(sent) == 1  # nothing cleared: nothing sent
+
+
 def test_bad_parameters_are_named():
     with pytest.raises(ConfigError, match=r"components.robot.parameters.level = 'force'"):
         sawyer_component.validate_parameters({"level": "force"}, "f.toml", "components.robot.parameters")

@@ -22,7 +22,7 @@ from wpl_mbd.config.system_file import load_system_file
 from wpl_mbd.hil import ros_messages as M
 from wpl_mbd.hil.bench import load_bench, run_bench
 from wpl_mbd.hil.log import read_log
-from wpl_mbd.hil.sawyer_twin import SawyerTwin
+from wpl_mbd.hil.sawyer_twin import STATE_RATE_HZ, SawyerTwin
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = models_dir() / "systems"
@@ -233,11 +233,12 @@ def test_torque_level_refused_below_the_asked_rate(twin):
     comp = SawyerComponent("robot", p, twin=tw)
     try:
         # the twin publishes joint_states at the SDK's 100 Hz: 1 kHz torque control is refused; the
-        # measured figure depends on the machine's load, so only its bound is asserted
+        # measured figure depends on the machine's load, so only a bound is asserted: at most twice
+        # the twin's rate (bursts after a stall), far below the 1 kHz asked
         with pytest.raises(ComponentError, match=r"refused: the joint-state rate measured over .* is ([\d.]+) Hz") as info:
             comp.initialize(0.0)
         measured = float(re.search(r"is ([\d.]+) Hz", str(info.value)).group(1))
-        assert 0.0 < measured < 1000.0
+        assert 0.0 < measured <= 2 * STATE_RATE_HZ
     finally:
         comp.terminate()
 

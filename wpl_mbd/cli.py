@@ -585,7 +585,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # outside a run (or held back during its final write)
-        print(f"interrupted ({getattr(exc, 'signal_name', 'SIGINT')})", file=sys.stderr)
+        from .build.run import interrupt_text
+
+        print(interrupt_text(exc), file=sys.stderr)
         return 130
 
 

@@ -13,7 +13,7 @@ from ..config.system_file import SystemFile, load_system_file
 from ..cosim import Connection, Master, System
 from ..errors import ComponentError, ConfigError
 from .registry import BuildContext, build_component
-from .run import MethodRun, max_steps, run_master, sources_of
+from .run import MethodRun, max_steps, position_columns, run_master, sources_of
 
 AXES = ("x", "y", "z")
 
@@ -92,22 +92,9 @@ class BuiltSystem:
         if c is None:
             return MethodRun("none", master.recorder, [], master.steps, error, text_recorder=master.text_recorder)
         forces = sources_of(self.system, [f"{c.name}.force_{a}_N" for a in AXES])
-        positions = _position_columns(self.system, c.name)
+        positions = position_columns(self.system, c.name)
         return MethodRun(self.method, master.recorder, c.records, master.steps, error, forces, positions,
                          text_recorder=master.text_recorder)
-
-
-def _position_columns(system: System, controller: str) -> tuple[str, ...]:
-    """The hand position: what feeds the controller's measured position, else the robot's output."""
-    feeds = {c.dst: c.src for c in system.connections}
-    keys = [f"{controller}.pos_{a}_m" for a in AXES]
-    if all(k in feeds for k in keys):
-        return tuple(feeds[k] for k in keys)
-    for comp in system.components.values():
-        names = comp.description.output_names
-        if all(f"pos_{a}_m" in names for a in AXES) and comp.name != controller:
-            return tuple(f"{comp.name}.pos_{a}_m" for a in AXES)
-    raise ConfigError(system.file or "<system>", "connections", None, "no hand position output (pos_x_m, ...) found")
 
 
 def with_parameters(spec: SystemFile, overrides: dict[str, object], file: str) -> SystemFile:

@@ -9,6 +9,7 @@ from ..components.controller import ControllerBlock, IterationRecord
 from ..config.scenario import Scenario
 from ..cosim import Master, System
 from ..cosim.recorder import Recorder
+from ..errors import ConfigError
 
 
 @dataclass
@@ -25,10 +26,27 @@ class MethodRun:
     text_recorder: object | None = None  # cosim.TextRecorder of String outputs, when the system has any
 
 
-def sources_of(system: System, inputs: list[str]) -> tuple[str, ...]:
-    """The output feeding each of ``inputs`` ("component.port")."""
+def sources_of(system: System, inputs: list[str], missing: str | None = None) -> tuple[str, ...]:
+    """The output feeding each of ``inputs`` ("component.port"); ``missing`` for an unconnected
+    one (None: a KeyError)."""
     feeds = {c.dst: c.src for c in system.connections}
-    return tuple(feeds[i] for i in inputs)
+    return tuple(feeds[i] if missing is None else feeds.get(i, missing) for i in inputs)
+
+
+def position_columns(system: System, controller: str, required: bool = True) -> tuple[str, ...]:
+    """The hand position: what feeds the controller's measured position, else the first other
+    component with pos_x_m, pos_y_m, pos_z_m; none found: a ConfigError, or () if not ``required``."""
+    feeds = {c.dst: c.src for c in system.connections}
+    keys = [f"{controller}.pos_{a}_m" for a in "xyz"]
+    if all(k in feeds for k in keys):
+        return tuple(feeds[k] for k in keys)
+    for comp in system.components.values():
+        names = comp.description.output_names
+        if all(f"pos_{a}_m" in names for a in "xyz") and comp.name != controller:
+            return tuple(f"{comp.name}.pos_{a}_m" for a in "xyz")
+    if not required:
+        return ()
+    raise ConfigError(system.file or "<system>", "connections", None, "no hand position output (pos_x_m, ...) found")
 
 
 def max_steps(scenario: Scenario) -> int:
@@ -43,21 +61,18 @@ def hand_columns(system: System, controller: ControllerBlock | None) -> tuple[tu
     (what feeds its pos inputs, else the first other component with pos_x_m, pos_y_m, pos_z_m)."""
     if controller is None:
         return (), ()
-    feeds = {c.dst: c.src for c in system.connections}
-    forces = tuple(feeds.get(f"{controller.name}.force_{a}_N", "") for a in "xyz")
-    keys = [f"{controller.name}.pos_{a}_m" for a in "xyz"]
-    if all(k in feeds for k in keys):
-        return forces, tuple(feeds[k] for k in keys)
-    for comp in system.components.values():
-        names = comp.description.output_names
-        if comp.name != controller.name and all(f"pos_{a}_m" in names for a in "xyz"):
-            return forces, tuple(f"{comp.name}.pos_{a}_m" for a in "xyz")
-    return forces, ()
+    forces = sources_of(system, [f"{controller.name}.force_{a}_N" for a in "xyz"], missing="")
+    return forces, position_columns(system, controller.name, required=False)
 
 
 def interrupt_text(exc: BaseException) -> str:
     """``interrupted (SIGINT)``, or the signal an :class:`Interrupted` names."""
     return f"interrupted ({getattr(exc, 'signal_name', 'SIGINT')})"
+
+
+def failure_text(exc: BaseException) -> str:
+    """How a run that ``exc`` ended is recorded: :func:`interrupt_text` or ``Type: message``."""
+    return interrupt_text(exc) if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
 
 
 def run_master(master: Master, steps: int, controller: ControllerBlock | None = None, progress=None,
@@ -92,7 +107,7 @@ def run_master(master: Master, steps: int, controller: ControllerBlock | None = 
         if finish:
             master.finish()
     except BaseException as exc:  # keep the partial record; the caller reports the error
-        error = interrupt_text(exc) if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+        error = failure_text(exc)
     finally:
         try:
             master.terminate()

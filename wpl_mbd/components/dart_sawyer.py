@@ -414,7 +414,7 @@ class DartSawyer(Component, ArrayExchange):
             missing = [k for k in _INPUT_NAMES if k in self._unset]
             raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
         if self._law_dirty:
-            self._kernel_held = np.concatenate(self._law_inputs(self._u.copy())[:3])  # [c; a_r; f]: impedance_kernel's layout
+            self._kernel_held = np.concatenate(self._law_inputs(self._u.copy()))  # [c; a_r; f]: impedance_kernel's layout
             self._law_dirty = False
         f_ext = self._f_ext  # a view of the held inputs: setExtForce copies it, nothing sets it meanwhile
         # World.step clears the external forces, so a zero force needs no setExtForce call.
@@ -559,7 +559,7 @@ class DartSawyer(Component, ArrayExchange):
         if self._sync_law_model is not None:
             self._sync_law_model[0](self._state[0])
             self._sync_law_model[1](self._state[1])
-        return self._law(self._state, *self._law_inputs(values)[:3])
+        return self._law(self._state, *self._law_inputs(values))
 
     def _read_state(self) -> tuple:
         """(q, dq, J, T) of the simulated arm, read once after every DART step.
@@ -573,9 +573,10 @@ class DartSawyer(Component, ArrayExchange):
         return positions(), velocities(), jacobian(world), transform().matrix()
 
     def _law_inputs(self, values: np.ndarray):
-        """(c, a_r, f, F_ext) held over a communication step, from the 15 input values."""
+        """(c, a_r, f) held over a communication step, from the 15 input values (the external
+        force is read from the inputs every step, ``_f_ext``)."""
         v = self._input_map.dot(values) + self._input_offset
-        return v[0:6], values[6:9], v[6:12], values[9:12]
+        return v[0:6], values[6:9], v[6:12]
 
     def _law(self, state, c, acc, f) -> np.ndarray:
         """The law of the module docstring, rearranged for speed (same math).

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build.from_system_file import BuiltSystem, _position_columns
-from ..build.run import MethodRun, sources_of
+from ..build.from_system_file import BuiltSystem
+from ..build.run import MethodRun, position_columns, sources_of
 from ..components.controller import IterationRecord
 from ..config.scenario import load_scenario
 from ..config.system_file import load_system_file
@@ -161,7 +161,7 @@ def run_from_log(built: BuiltSystem, log_path: Path, error: str | None = None) -
         records.append(IterationRecord(s, it["t_start_s"], it["t_end_s"]))
     c = built.controller
     forces = sources_of(built.system, [f"{c.name}.force_{a}_N" for a in "xyz"])
-    return MethodRun(built.method, rec, records, len(rec), error, forces, _position_columns(built.system, c.name))
+    return MethodRun(built.method, rec, records, len(rec), error, forces, position_columns(built.system, c.name))
 
 
 def write_results(built: BuiltSystem, log_path: Path, out: Path, error: str | None) -> dict:

@@ -18,11 +18,6 @@ import numpy as np
 ISO_TS_15066_HAND_QUASI_STATIC_N = 140.0
 
 
-def sensor_stale(arrival_s: float | None, now_s: float, period_s: float) -> bool:
-    """True when the latest frame is older than two sensor periods (or there is none)."""
-    return arrival_s is None or now_s - arrival_s > 2.0 * period_s
-
-
 @dataclass
 class SafetyMonitor:
     """Checks every hil device's readings and the next commands; latches the first violation.
@@ -37,6 +32,7 @@ class SafetyMonitor:
     robots: list = field(default_factory=list)
     latched: str | None = None
     _last_target: dict = field(default_factory=dict)
+    _pending: dict = field(default_factory=dict)  # robot -> the (end, speed) the last violations() checked
 
     def violations(self, values: dict, learning: bool) -> list[str]:
         found = []
@@ -62,7 +58,7 @@ class SafetyMonitor:
                 dq = v[f"dq_right_j{j}_rad_per_s"]
                 if abs(dq) > limit:
                     found.append(f"{r.name}: joint right_j{j} speed {dq:.2f} rad/s beyond {limit:.3f} rad/s")
-            nxt = r.pending_target()
+            nxt = self._pending[r.name] = r.pending_target()
             if nxt is not None:
                 end = nxt[0]
                 if np.any(end < lo) or np.any(end > hi):
@@ -81,8 +77,8 @@ class SafetyMonitor:
         if found:
             self.latched = "; ".join(found)
             return self.latched
-        for r in self.robots:
-            nxt = r.pending_target()
+        for r in self.robots:  # the robot sends exactly the target checked here, nothing computed later
+            nxt = r.cleared_target = self._pending.get(r.name)
             if nxt is not None:
                 self._last_target[r.name] = nxt[0]
         return None

@@ -146,6 +146,8 @@ class SawyerComponent(Component):
         self.start_m = tuple(float(v) for v in start_m)  # torque level: the posture is the IK of the start
         self.law = None
         self.segment_source: Callable[[], tuple] | None = None  # () -> (end (3,), speed m/s)
+        #: the segment the safety monitor cleared at this point (SafetyMonitor.check); the only one do_step sends
+        self.cleared_target: tuple | None = None
         self.ros = None
         self.stopped = False
         self.goals_sent = 0
@@ -285,8 +287,8 @@ class SawyerComponent(Component):
         self._publish(M.INTERACTION_COMMAND, M.interaction_command(True, self.k_xy, self.d_xy))
         if self.to_twin:
             self._publish(M.TWIN_HUMAN_FORCE, M.vec(self._force))
-        nxt = self.pending_target()
-        if nxt is not None:
+        nxt, self.cleared_target = self.cleared_target, None
+        if nxt is not None:  # checked by the monitor at this point; a target planned since waits for the next
             self._send_segment(*nxt)
 
     def _send_segment(self, end, speed) -> None:

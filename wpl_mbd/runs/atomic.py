@@ -62,10 +62,3 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 def write_json(path: str | os.PathLike, data) -> Path:
     """Replace ``path`` with ``data`` as indented JSON, atomically (NaN/inf refused: they are not JSON)."""
     return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
-
-
-def save_figure(fig, path: str | os.PathLike, **kwargs) -> Path:
-    """``fig.savefig`` to ``path`` (PNG), atomically."""
-    with replacing(path, suffix=Path(path).suffix) as tmp:
-        fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png", **kwargs)
-    return Path(path)

@@ -111,8 +111,9 @@ class RunSession:
         self._closed = True
         try:
             if exc is not None:
-                text = f"interrupted ({getattr(exc, 'signal_name', 'SIGINT')})" \
-                    if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+                from ..build.run import failure_text  # imported here: runs stays importable without the builder
+
+                text = failure_text(exc)
                 with deferred_interrupts():
                     try:
                         self.manifest.finish(text)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..learning.ilc import ilc_contraction
 from .cases import Study
 from .dataset import read_dataset
 
@@ -64,7 +65,7 @@ def prediction_rows(study: Study, cases: list[dict]) -> list[dict]:
             continue
         if loop:  # the stiffness the ILC sees, from the case's system
             k = loop_stiffness(content[c["case_id"]], str(study.file), c["analysis_stiffness_N_per_m"])
-            c = {**c, "analysis_stiffness_N_per_m": k, "analysis_rho": abs(1.0 - c["analysis_lambda_m_per_N"] * k)}
+            c = {**c, "analysis_stiffness_N_per_m": k, "analysis_rho": ilc_contraction(c["analysis_lambda_m_per_N"], k)}
         e = [r.get("mean_path_error_m") for r in c["rows"]]
         e1 = e[0] if e and e[0] is not None else None
         tol = study.spec.analysis.path_error_tolerance_m or c.get("path_error_tolerance_m")
