@@ -96,3 +96,10 @@ def test_bad_parameters_are_named():
         sawyer_component.validate_parameters({"workspace_min_y_m": 0.9}, "f.toml", "components.robot.parameters")
     with pytest.raises(ConfigError, match=r"components.sensor.parameters.max_force_N = -1"):
         ft300_component.validate_parameters({"max_force_N": -1}, "f.toml", "components.sensor.parameters")
+    # a limit that no reading can cross (nan) or a frame age that is never stale (inf) would switch a
+    # safety check off: refused like every other non-finite value
+    for key, value in (("max_force_N", float("nan")), ("stale_after_s", float("inf"))):
+        with pytest.raises(ConfigError, match=rf"{key} = {value}: must be a finite number"):
+            ft300_component.validate_parameters({key: value}, "f.toml", "components.sensor.parameters")
+    with pytest.raises(ConfigError, match=r"state_limit_s = nan: must be a finite number"):
+        sawyer_component.validate_parameters({"state_limit_s": float("nan")}, "f.toml", "components.robot.parameters")

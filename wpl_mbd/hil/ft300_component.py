@@ -16,6 +16,7 @@ from typing import Mapping
 
 from ..components.protocol import Component, ComponentDescription, Port
 from ..errors import ConfigError
+from .parameters import checked_parameters
 from .safety import ISO_TS_15066_HAND_QUASI_STATIC_N
 
 SLAVE_ID, RATE_HZ = 9, 100.0  # the FT 300's Modbus id and stream rate (ft300_protocol)
@@ -50,23 +51,14 @@ DESCRIPTION = ComponentDescription(
 
 
 def validate_parameters(given: Mapping[str, object], file: str, where: str) -> dict:
-    out = {k: v[1] for k, v in PARAMETERS.items()}
-    for key, value in given.items():
-        if key not in PARAMETERS:
-            raise ConfigError(file, f"{where}.{key}", value, f"unknown parameter; allowed: {sorted(PARAMETERS)}")
-        default = PARAMETERS[key][1]
-        if isinstance(default, str) and not (isinstance(value, str) and value):
-            raise ConfigError(file, f"{where}.{key}", value, "must be a non-empty string")
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise ConfigError(file, f"{where}.{key}", value, "must be true or false")
-        if isinstance(default, float) and (isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0):
-            raise ConfigError(file, f"{where}.{key}", value, f"must be a number > 0 ({PARAMETERS[key][0]})")
-        if key == "max_force_N" and value > ISO_TS_15066_HAND_QUASI_STATIC_N:
-            raise ConfigError(file, f"{where}.{key}", value,
-                              f"must be in (0, {ISO_TS_15066_HAND_QUASI_STATIC_N:g}] N: a safe stop above the "
-                              f"permissible quasi-static contact force for the hand of ISO/TS 15066 (Table A.2) "
-                              f"would let the robot press a hand harder than the standard permits")
-        out[key] = value
+    numbers = [k for k, v in PARAMETERS.items() if isinstance(v[1], float)]
+    out = checked_parameters(given, {k: v[1] for k, v in PARAMETERS.items()}, {k: v[0] for k, v in PARAMETERS.items()},
+                             {k: (0.0, None, True) for k in numbers}, file, where)  # every number > 0
+    if out["max_force_N"] > ISO_TS_15066_HAND_QUASI_STATIC_N:
+        raise ConfigError(file, f"{where}.max_force_N", out["max_force_N"],
+                          f"must be in (0, {ISO_TS_15066_HAND_QUASI_STATIC_N:g}] N: a safe stop above the "
+                          f"permissible quasi-static contact force for the hand of ISO/TS 15066 (Table A.2) "
+                          f"would let the robot press a hand harder than the standard permits")
     if "stale_after_s" not in given:
         out["stale_after_s"] = 2.0 / float(out["sample_rate_Hz"])
     if out["slave_id"] != int(out["slave_id"]) or not 1 <= out["slave_id"] <= 247:

@@ -32,6 +32,7 @@ import numpy as np
 from ..components.protocol import Component, ComponentDescription, Port
 from ..components.sawyer_model import JOINT_NAMES
 from ..errors import ComponentError, ConfigError
+from .parameters import checked_parameters
 from . import ros_messages as M
 
 AXES = ("x", "y", "z")
@@ -84,17 +85,8 @@ DESCRIPTION = ComponentDescription(
 
 
 def validate_parameters(given: Mapping[str, object], file: str, where: str) -> dict:
-    out = {k: v[1] for k, v in PARAMETERS.items()}
-    for key, value in given.items():
-        if key not in PARAMETERS:
-            raise ConfigError(file, f"{where}.{key}", value, f"unknown parameter; allowed: {sorted(PARAMETERS)}")
-        unit, _, lo, hi, _ = PARAMETERS[key]
-        if lo is None:
-            if not isinstance(value, str) or not value:
-                raise ConfigError(file, f"{where}.{key}", value, "must be a non-empty string")
-        elif isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
-            raise ConfigError(file, f"{where}.{key}", value, f"must be a number in [{lo:g}, {hi:g}] {unit}")
-        out[key] = value
+    out = checked_parameters(given, {k: v[1] for k, v in PARAMETERS.items()}, {k: v[0] for k, v in PARAMETERS.items()},
+                             {k: (v[2], v[3], False) for k, v in PARAMETERS.items() if v[2] is not None}, file, where)
     if out["level"] not in LEVELS:
         raise ConfigError(file, f"{where}.level", out["level"], f"must be one of {LEVELS}")
     if not str(out["url"]).startswith(("ws://", "wss://")):
