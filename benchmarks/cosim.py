@@ -33,6 +33,7 @@ def _timer(function, totals, name, calls):
         finally:
             totals[name] += CLOCK() - start
             calls[name] += 1
+
     return wrapper
 
 
@@ -58,7 +59,7 @@ def _timed(comp, totals, calls):
 
 def _run(seconds: float, timed: bool, system: str = "paper-experiment", base_rate: bool = False):
     """(wall, CPU) time of ``seconds`` of a system file; (per-component CPU totals, timed calls) if ``timed``."""
-    from wpl_mbd.build import load_system
+    from wpl_mbd.assembly import load_system
 
     built = load_system(ROOT / "models" / "systems" / f"{system}.toml", base_rate=base_rate)
     h = built.spec.system.step_s
@@ -77,8 +78,9 @@ def _run(seconds: float, timed: bool, system: str = "paper-experiment", base_rat
     return wall, cpu, (totals, calls), steps, h, built
 
 
-def bench_experiment(seconds: float, system: str = "paper-experiment", base_rate: bool = False,
-                     repeats: int = 2) -> dict:
+def bench_experiment(
+    seconds: float, system: str = "paper-experiment", base_rate: bool = False, repeats: int = 2
+) -> dict:
     """Print the figures of one system file (best of ``repeats`` runs each); return the per-step
     CPU time of each component (s) and the real-time factors (keys "rtf_wall", "rtf_cpu")."""
     runs = [_run(seconds, False, system, base_rate) for _ in range(repeats)]
@@ -91,17 +93,25 @@ def bench_experiment(seconds: float, system: str = "paper-experiment", base_rate
     totals = {name: t - bias * calls[name] for name, t in measured.items()}
     rates = ", ".join(f"{n} {built.spec.component_step_s(n) * 1e3:g} ms" for n in built.system.order)
     label = "every component at the base step" if base_rate else ("multi-rate" if built.spec.multi_rate else "one rate")
-    print(f"{system}, {label} ({rates}); base step {h * 1e3:g} ms, {seconds:g} s simulated ({steps} steps), "
-          f"best of {repeats}")
-    print(f"  real-time factor: {seconds / wall:.1f}x wall ({wall / steps * 1e6:.1f} us per base step), "
-          f"{seconds / cpu:.1f}x CPU ({cpu / steps * 1e6:.1f} us)")
-    print(f"  share of CPU time (timed run, {cpu_timed / steps * 1e6:.1f} us per base step; the components' figures "
-          f"less their timers' own {bias * 1e6:.2f} us per timed call):")
+    print(
+        f"{system}, {label} ({rates}); base step {h * 1e3:g} ms, {seconds:g} s simulated ({steps} steps), "
+        f"best of {repeats}"
+    )
+    print(
+        f"  real-time factor: {seconds / wall:.1f}x wall ({wall / steps * 1e6:.1f} us per base step), "
+        f"{seconds / cpu:.1f}x CPU ({cpu / steps * 1e6:.1f} us)"
+    )
+    print(
+        f"  share of CPU time (timed run, {cpu_timed / steps * 1e6:.1f} us per base step; the components' figures "
+        f"less their timers' own {bias * 1e6:.2f} us per timed call):"
+    )
     for name, t in sorted(totals.items(), key=lambda kv: -kv[1]):
         print(f"    {name:10s} {100 * t / cpu_timed:5.1f} %  ({t / steps * 1e6:6.1f} us per base step)")
     rest = cpu_timed - sum(totals.values())
-    print(f"    {'master':10s} {100 * rest / cpu_timed:5.1f} %  ({rest / steps * 1e6:6.1f} us per base step, "
-          "incl. recording and all of the timers' own cost)")
+    print(
+        f"    {'master':10s} {100 * rest / cpu_timed:5.1f} %  ({rest / steps * 1e6:6.1f} us per base step, "
+        "incl. recording and all of the timers' own cost)"
+    )
     return {**{name: t / steps for name, t in totals.items()}, "rtf_wall": seconds / wall, "rtf_cpu": seconds / cpu}
 
 
@@ -111,16 +121,20 @@ def bench_rates(seconds: float) -> dict:
 
     single = bench_experiment(seconds, base_rate=True)
     multi = bench_experiment(seconds)
-    print(f"multi-rate / 1 kHz everywhere: {multi['rtf_wall'] / single['rtf_wall']:.2f}x (wall), "
-          f"{multi['rtf_cpu'] / single['rtf_cpu']:.2f}x (CPU); aim: multi-rate >= 20x real time, now "
-          f"{multi['rtf_wall']:.1f}x wall, {multi['rtf_cpu']:.1f}x CPU")
+    print(
+        f"multi-rate / 1 kHz everywhere: {multi['rtf_wall'] / single['rtf_wall']:.2f}x (wall), "
+        f"{multi['rtf_cpu'] / single['rtf_cpu']:.2f}x (CPU); aim: multi-rate >= 20x real time, now "
+        f"{multi['rtf_wall']:.1f}x wall, {multi['rtf_cpu']:.1f}x CPU"
+    )
     dart = min(bench_dart_alone(min(seconds, 5.0), CLOCK, ext_force=True) for _ in range(3))
     robot = multi["robot"]
-    print(f"DART Sawyer component {robot * 1e6:.1f} us CPU per 1 ms step (multi-rate run, with its protocol "
-          f"calls); DART's own calls (World.step, setForces, setExtForce and the law's queries: getPositions, "
-          f"getVelocities, getJacobian, getTransform, getMassMatrix, getJacobianClassicDeriv, "
-          f"getCoriolisAndGravityForces) {dart * 1e6:.1f} us: {robot / dart:.2f}x "
-          f"(aim <= 1.5x)")
+    print(
+        f"DART Sawyer component {robot * 1e6:.1f} us CPU per 1 ms step (multi-rate run, with its protocol "
+        f"calls); DART's own calls (World.step, setForces, setExtForce and the law's queries: getPositions, "
+        f"getVelocities, getJacobian, getTransform, getMassMatrix, getJacobianClassicDeriv, "
+        f"getCoriolisAndGravityForces) {dart * 1e6:.1f} us: {robot / dart:.2f}x "
+        f"(aim <= 1.5x)"
+    )
     return single
 
 
@@ -128,8 +142,10 @@ def bench_plants(seconds: float, ideal: dict) -> None:
     """The DART component's speed with the `real` preset beside the ideal one (both at 1 kHz everywhere)."""
     real = bench_experiment(seconds, "paper-experiment-real-robot")
     a, b = ideal["robot"] * 1e6, real["robot"] * 1e6
-    print(f"DART Sawyer per 1 ms step (CPU): ideal plant {a:.1f} us, real preset {b:.1f} us ({b / a:.2f}x; "
-          f"{1e3 / a:.1f}x and {1e3 / b:.1f}x real time for the component alone)")
+    print(
+        f"DART Sawyer per 1 ms step (CPU): ideal plant {a:.1f} us, real preset {b:.1f} us ({b / a:.2f}x; "
+        f"{1e3 / a:.1f}x and {1e3 / b:.1f}x real time for the component alone)"
+    )
 
 
 def main(argv: list[str]) -> None:

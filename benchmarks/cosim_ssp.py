@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_master(system_file: Path, steps: int) -> tuple[float, float]:
-    from wpl_mbd.build import load_system
+    from wpl_mbd.assembly import load_system
 
     start = time.perf_counter()
     built = load_system(system_file)
@@ -71,27 +71,31 @@ def bench_finite_check(system_file: Path, repeats: int = 200000) -> float:
     import math
     import timeit
 
-    from wpl_mbd.build import load_system
-    from wpl_mbd.cosim import Master
-
+    from wpl_mbd.assembly import load_system
     from wpl_mbd.components.array_exchange import ArrayExchange
+    from wpl_mbd.cosim import Master
 
     master = Master(load_system(system_file).system, 1e-3)
     master.initialize(0.0)
     # what the master reads: a list from a component that exchanges by position, else a dict
-    outputs = [c.output_values() if isinstance(c, ArrayExchange) and c.array_exchange() else c.get_outputs()
-               for c in master.components]
+    outputs = [
+        c.output_values() if isinstance(c, ArrayExchange) and c.array_exchange() else c.get_outputs()
+        for c in master.components
+    ]
     master.terminate()
-    check = lambda: [math.isfinite(sum(out) if type(out) is list else sum(out.values()))  # noqa: E731
-                     for out in outputs]  # (as the master does)
+
+    def check():  # (as the master does)
+        return [math.isfinite(sum(out) if type(out) is list else sum(out.values())) for out in outputs]
+
     empty = lambda: [out for out in outputs]  # noqa: E731  (the loop alone)
-    return (min(timeit.repeat(check, number=repeats, repeat=5)) - min(timeit.repeat(empty, number=repeats, repeat=5))) \
-        / repeats
+    return (
+        min(timeit.repeat(check, number=repeats, repeat=5)) - min(timeit.repeat(empty, number=repeats, repeat=5))
+    ) / repeats
 
 
 def main(argv: list[str]) -> None:
+    from wpl_mbd.assembly import load_system
     from wpl_mbd.cosim.ssp import export_ssp
-    from wpl_mbd.build import load_system
 
     seconds = float(argv[1]) if len(argv) > 1 else 20.0
     system_file = Path(argv[2]) if len(argv) > 2 else ROOT / "models" / "systems" / "human-sensor-fmu.toml"
@@ -108,20 +112,30 @@ def main(argv: list[str]) -> None:
         finally:
             isolated_file.unlink()
     n_comp, n_conn = len(built.system.components), len(built.system.connections)
-    print(f"{built.spec.system.name}: {n_comp} FMUs, {n_conn} connections, step {h * 1e3:g} ms, "
-          f"{seconds:g} s simulated ({steps} steps)")
-    print(f"  wpl-mbd Master (Gauss-Seidel):     {ours * 1e6:8.2f} us/step  "
-          f"({h / ours:7.1f}x real time); one-off load+initialize (FMUs already extracted) {ours_setup * 1e3:.1f} ms")
-    print(f"  fmpy.ssp.simulate_ssp (Jacobi):    {theirs * 1e6:8.2f} us/step  "
-          f"({h / theirs:7.1f}x real time); one-off read+extract+instantiate+free {theirs_setup * 1e3:.1f} ms")
+    print(
+        f"{built.spec.system.name}: {n_comp} FMUs, {n_conn} connections, step {h * 1e3:g} ms, "
+        f"{seconds:g} s simulated ({steps} steps)"
+    )
+    print(
+        f"  wpl-mbd Master (Gauss-Seidel):     {ours * 1e6:8.2f} us/step  "
+        f"({h / ours:7.1f}x real time); one-off load+initialize (FMUs already extracted) {ours_setup * 1e3:.1f} ms"
+    )
+    print(
+        f"  fmpy.ssp.simulate_ssp (Jacobi):    {theirs * 1e6:8.2f} us/step  "
+        f"({h / theirs:7.1f}x real time); one-off read+extract+instantiate+free {theirs_setup * 1e3:.1f} ms"
+    )
     print(f"  ratio simulate_ssp / Master per step: {theirs / ours:.2f}")
     check = bench_finite_check(system_file)
     print(f"  of the Master's step: finiteness check of every output {check * 1e6:.3f} us ({check / ours:.1%})")
-    print(f"  wpl-mbd Master, every FMU isolated: {isolated * 1e6:8.2f} us/step  "
-          f"({h / isolated:7.1f}x real time); one-off start of {n_comp} child processes + initialize "
-          f"{isolated_setup * 1e3:.1f} ms")
-    print(f"  cost of isolation: {(isolated - ours) * 1e6:.2f} us per step "
-          f"({(isolated - ours) / n_comp * 1e6:.2f} us per step per FMU)")
+    print(
+        f"  wpl-mbd Master, every FMU isolated: {isolated * 1e6:8.2f} us/step  "
+        f"({h / isolated:7.1f}x real time); one-off start of {n_comp} child processes + initialize "
+        f"{isolated_setup * 1e3:.1f} ms"
+    )
+    print(
+        f"  cost of isolation: {(isolated - ours) * 1e6:.2f} us per step "
+        f"({(isolated - ours) / n_comp * 1e6:.2f} us per step per FMU)"
+    )
 
 
 if __name__ == "__main__":

@@ -35,9 +35,15 @@ def bench(seconds: float, h: float, plant: str = "ideal") -> float:
     for k in range(n):
         t = k * h
         x = min(0.03 * t, 0.56)
-        robot.set_inputs({"ref_pos_x_m": x, "ref_pos_y_m": 0.18 * math.sin(math.pi * x / 0.28) + 0.5,
-                          "ref_pos_z_m": 0.0, "ref_vel_x_m_per_s": 0.03,
-                          "ref_vel_y_m_per_s": 0.03 * 0.18 * math.pi / 0.28 * math.cos(math.pi * x / 0.28)})
+        robot.set_inputs(
+            {
+                "ref_pos_x_m": x,
+                "ref_pos_y_m": 0.18 * math.sin(math.pi * x / 0.28) + 0.5,
+                "ref_pos_z_m": 0.0,
+                "ref_vel_x_m_per_s": 0.03,
+                "ref_vel_y_m_per_s": 0.03 * 0.18 * math.pi / 0.28 * math.cos(math.pi * x / 0.28),
+            }
+        )
         robot.do_step(t, h)
         robot.get_outputs()
     return (time.perf_counter() - start) / round(seconds / robot.period)
@@ -142,9 +148,17 @@ def bench_split(seconds: float, repeats: int = 3) -> None:
     state, gains = robot._state, robot._kernel_gains
     mass_matrix, jacobian_deriv, coriolis_gravity = robot._kernel_queries
     queries = (mass_matrix(), jacobian_deriv(robot._frame), coriolis_gravity())  # computed once, outside the timing
-    names = {"robot": robot, "kernel": impedance_torque, "state": state, "queries": queries,
-             "held": robot._kernel_held, "gain": robot._pose_gain, "gains": gains,
-             "limits": robot.effort_limits, "max_abs": np.zeros(7)}
+    names = {
+        "robot": robot,
+        "kernel": impedance_torque,
+        "state": state,
+        "queries": queries,
+        "held": robot._kernel_held,
+        "gain": robot._pose_gain,
+        "gains": gains,
+        "limits": robot.effort_limits,
+        "max_abs": np.zeros(7),
+    }
 
     def cost(statement: str, number: int = 20000) -> float:
         return min(repeat(statement, globals=names, number=number, repeat=5, timer=clock)) / number
@@ -152,11 +166,13 @@ def bench_split(seconds: float, repeats: int = 3) -> None:
     law = cost("kernel(*state, *queries, held, gain, gains, limits, max_abs)")
     capture = cost("with robot.dart_warnings: pass")
     robot.terminate()
-    print(f"split per 1 kHz control step (CPU, best of {repeats}): component {component * 1e6:.1f} us "
-          f"(setters, do_step, output_values), DART's own calls {dart_alone * 1e6:.1f} us "
-          f"({component / dart_alone:.2f}x, aim <= 1.5x); of the difference {(component - dart_alone) * 1e6:.1f} us, "
-          f"timed alone (warm caches: lower bounds of their cost in the loop): the compiled law's call {law * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
-          f"the rest (protocol, checks, cache misses) {(component - dart_alone - law - capture) * 1e6:.1f} us")
+    print(
+        f"split per 1 kHz control step (CPU, best of {repeats}): component {component * 1e6:.1f} us "
+        f"(setters, do_step, output_values), DART's own calls {dart_alone * 1e6:.1f} us "
+        f"({component / dart_alone:.2f}x, aim <= 1.5x); of the difference {(component - dart_alone) * 1e6:.1f} us, "
+        f"timed alone (warm caches: lower bounds of their cost in the loop): the compiled law's call {law * 1e6:.1f} us, the stderr capture {capture * 1e6:.1f} us, "
+        f"the rest (protocol, checks, cache misses) {(component - dart_alone - law - capture) * 1e6:.1f} us"
+    )
 
 
 if __name__ == "__main__":
@@ -164,8 +180,10 @@ if __name__ == "__main__":
     for plant in ("ideal", "real"):
         for h in (0.001, 0.01):
             per_step = bench(seconds, h, plant)
-            print(f"DartSawyer ({plant} plant), communication step {h * 1e3:g} ms: {per_step * 1e6:.1f} us wall "
-                  f"per 1 kHz control step ({1e-3 / per_step:.1f}x real time)")
+            print(
+                f"DartSawyer ({plant} plant), communication step {h * 1e3:g} ms: {per_step * 1e6:.1f} us wall "
+                f"per 1 kHz control step ({1e-3 / per_step:.1f}x real time)"
+            )
     per_step = bench_dart_alone(seconds)
     print(f"DART calls alone (World.step + the law's queries): {per_step * 1e6:.1f} us wall per control step")
     bench_split(min(seconds, 3.0))

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -36,7 +35,8 @@ class HoldReference(Component):
     """A constant reference (the start point) for the robot: the loop, not the motion, is measured."""
 
     description = ComponentDescription(
-        kind="hold", inputs=(), outputs=tuple(Port(f"ref_pos_{a}_m", "m") for a in "xyz"), feedthrough=frozenset())
+        kind="hold", inputs=(), outputs=tuple(Port(f"ref_pos_{a}_m", "m") for a in "xyz"), feedthrough=frozenset()
+    )
 
     def __init__(self, name, point):
         super().__init__(name)
@@ -69,7 +69,9 @@ def case(device: str, rate_Hz: float, seconds: float, priority: int = 0) -> dict
     else:
         p = sawyer_component.validate_parameters({"state_limit_s": 1.0}, "bench", "robot")
         start = (0.0, 0.5, 0.0)
-        comp = _DryRunSawyer("robot", p, twin=TwinProcess(twin_parameters(p, dict(zip(("start_x_m", "start_y_m", "start_z_m"), start)))))
+        comp = _DryRunSawyer(
+            "robot", p, twin=TwinProcess(twin_parameters(p, dict(zip(("start_x_m", "start_y_m", "start_z_m"), start))))
+        )
         hold = HoldReference("hold", start)
         system = System([hold, comp], [Connection(f"hold.ref_pos_{a}_m", f"robot.ref_pos_{a}_m") for a in "xyz"])
         age_keys = ["endpoint_age_s"]
@@ -82,14 +84,23 @@ def case(device: str, rate_Hz: float, seconds: float, priority: int = 0) -> dict
             ages.append(m.values[comp.name][age_keys[0]] if age_keys else 0.0)
 
         master.run_realtime(int(round(seconds / h)), progress=progress)
-        state_rate = (comp.measured_state_rate_Hz(0.5) if device == "twin" else comp.driver.rate_Hz()
-                      if device == "simulator" else float("nan"))
+        state_rate = (
+            comp.measured_state_rate_Hz(0.5)
+            if device == "twin"
+            else comp.driver.rate_Hz()
+            if device == "simulator"
+            else float("nan")
+        )
     finally:
         master.terminate()
     fig = master.timing.figures()
     a = np.array(ages) * 1e3
-    fig.update(device=device, age_p50_ms=float(np.percentile(a, 50)), age_p99_ms=float(np.percentile(a, 99)),
-               device_rate_Hz=state_rate)
+    fig.update(
+        device=device,
+        age_p50_ms=float(np.percentile(a, 50)),
+        age_p99_ms=float(np.percentile(a, 99)),
+        device_rate_Hz=state_rate,
+    )
     return fig
 
 
@@ -99,23 +110,30 @@ def main() -> None:
     if "--rt" in args:
         i = args.index("--rt")
         priority = int(args[i + 1])
-        del args[i:i + 2]
+        del args[i : i + 2]
     rates = (100.0, 1000.0)
     if "--rates" in args:  # e.g. --rates 100 (repeat the 100 Hz cases alone)
         i = args.index("--rates")
         rates = tuple(float(r) for r in args[i + 1].split(","))
-        del args[i:i + 2]
+        del args[i : i + 2]
     seconds = float(args[0]) if args else 60.0
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (figures taken under this load)"
-          + (f"; loop thread SCHED_FIFO {priority} when permitted" if priority else ""))
-    print(f"{'device':10s} {'rate':>7s} {'points':>7s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} {'misses':>7s}"
-          f" {'age p50':>8s} {'age p99':>8s} {'device Hz':>9s}")
+    print(
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (figures taken under this load)"
+        + (f"; loop thread SCHED_FIFO {priority} when permitted" if priority else "")
+    )
+    print(
+        f"{'device':10s} {'rate':>7s} {'points':>7s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s} {'misses':>7s}"
+        f" {'age p50':>8s} {'age p99':>8s} {'device Hz':>9s}"
+    )
     for device in ("none", "simulator", "twin"):
         for rate in rates:
             f = case(device, rate, seconds, priority)
-            print(f"{device:10s} {rate:6.0f}Hz {f['points']:7d} {f['jitter_p50_ms']:8.3f} {f['jitter_p99_ms']:8.3f} "
-                  f"{f['jitter_max_ms']:8.3f} {f['deadline_misses']:7d} {f['age_p50_ms']:8.2f} {f['age_p99_ms']:8.2f} "
-                  f"{f['device_rate_Hz']:9.1f}" + (f"  ({f['priority']})" if f.get("priority") else ""), flush=True)
+            print(
+                f"{device:10s} {rate:6.0f}Hz {f['points']:7d} {f['jitter_p50_ms']:8.3f} {f['jitter_p99_ms']:8.3f} "
+                f"{f['jitter_max_ms']:8.3f} {f['deadline_misses']:7d} {f['age_p50_ms']:8.2f} {f['age_p99_ms']:8.2f} "
+                f"{f['device_rate_Hz']:9.1f}" + (f"  ({f['priority']})" if f.get("priority") else ""),
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

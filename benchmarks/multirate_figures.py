@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(system_file: Path, base_rate: bool, iterations: int | None) -> None:
-    from wpl_mbd.build import load_system
+    from wpl_mbd.assembly import load_system
     from wpl_mbd.reproduce import method_metrics
 
     built = load_system(system_file, iterations=iterations, base_rate=base_rate)
@@ -26,13 +26,17 @@ def run(system_file: Path, base_rate: bool, iterations: int | None) -> None:
     result = built.run()
     wall = time.perf_counter() - start
     label = "1 kHz everywhere" if base_rate else "multi-rate"
-    print(f"{built.spec.system.name}, {label} ({rates}): {result.steps} steps in {wall:.0f} s wall "
-          f"({result.steps * built.spec.system.step_s / wall:.1f}x real time){'; error: ' + result.error if result.error else ''}")
+    print(
+        f"{built.spec.system.name}, {label} ({rates}): {result.steps} steps in {wall:.0f} s wall "
+        f"({result.steps * built.spec.system.step_s / wall:.1f}x real time){'; error: ' + result.error if result.error else ''}"
+    )
     metrics = method_metrics(built.scenario, result)
     print("  iteration  mean_path_error_m  max_path_error_m  mean_force_N  max_force_N  period_s")
     for r in metrics["iterations"]:
-        print(f"  {r['iteration']:9d}  {r['mean_path_error_m']:17.4f}  {r['max_path_error_m']:16.4f}  "
-              f"{r['mean_force_N']:12.2f}  {r['max_force_N']:11.2f}  {r['period_s']:8.1f}")
+        print(
+            f"  {r['iteration']:9d}  {r['mean_path_error_m']:17.4f}  {r['max_path_error_m']:16.4f}  "
+            f"{r['mean_force_N']:12.2f}  {r['max_force_N']:11.2f}  {r['period_s']:8.1f}"
+        )
     sys.stdout.flush()
 
 

@@ -15,8 +15,11 @@ from wpl_mbd.reproduce import run_methods, write_results
 def main() -> None:
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "reproduce", "paper-sim", "--out", out, "--no-progress"],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "wpl_mbd.cli", "reproduce", "paper-sim", "--out", out, "--no-progress"],
+            check=True,
+            capture_output=True,
+        )
         cli_s = time.perf_counter() - t0
     scenario = load_scenario("paper-sim")
     t0 = time.perf_counter()
@@ -28,8 +31,10 @@ def main() -> None:
         write_results(scenario, runs, out)
         write_s = time.perf_counter() - t0
     print(f"reproduce paper-sim (4 methods x {scenario.scenario.iterations} iterations), whole command: {cli_s:.2f} s")
-    print(f"  simulation only: {sim_s:.3f} s for {steps} master steps = {steps / sim_s:,.0f} steps/s "
-          f"({1e6 * sim_s / steps:.1f} us per step, 3 components)")
+    print(
+        f"  simulation only: {sim_s:.3f} s for {steps} master steps = {steps / sim_s:,.0f} steps/s "
+        f"({1e6 * sim_s / steps:.1f} us per step, 3 components)"
+    )
     print(f"  metrics, CSV and figures: {write_s:.2f} s")
 
 

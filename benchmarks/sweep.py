@@ -23,19 +23,25 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 SYSTEMS = {
-    "spring-human (paper-sim, Python)": ("models/systems/paper-sim-python.toml", "human.stiffness_N_per_m",
-                                         (8.0, 14.0), 8),
+    "spring-human (paper-sim, Python)": (
+        "models/systems/paper-sim-python.toml",
+        "human.stiffness_N_per_m",
+        (8.0, 14.0),
+        8,
+    ),
     "DART (paper-experiment)": ("models/systems/paper-experiment.toml", "human.stiffness_N_per_m", (180.0, 220.0), 1),
 }
 
 
-def _study(directory: Path, system: str, key: str, span: tuple[float, float], n: int, iterations: int,
-           quick_dart: bool) -> Path:
+def _study(
+    directory: Path, system: str, key: str, span: tuple[float, float], n: int, iterations: int, quick_dart: bool
+) -> Path:
     extra = ""
     if quick_dart:
         extra = '\n[[vary]]\nkey = "scenario.simulation.iteration_timeout_s"\nvalues = [10.0]\n'
     path = directory / "bench.toml"
-    path.write_text(f"""
+    path.write_text(
+        f"""
 [study]
 name = "bench"
 description = "benchmark"
@@ -46,7 +52,9 @@ metrics = ["mean_path_error_m"]
 [[vary]]
 key = "{key}"
 grid = {{ start = {span[0]}, stop = {span[1]}, num = {n}, spacing = "linear" }}
-""" + extra)
+"""
+        + extra
+    )
     return path
 
 
@@ -75,8 +83,10 @@ def main() -> int:
     from wpl_mbd.studies.executors import DaskCluster, ProcessPerCase
 
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} (figures taken under this load)")
-    print(f"{'system':36s} {'executor':16s} {'workers':>7s} {'cases':>5s} {'wall s':>8s} {'cases/min':>10s} "
-          f"{'1->2 efficiency':>16s}")
+    print(
+        f"{'system':36s} {'executor':16s} {'workers':>7s} {'cases':>5s} {'wall s':>8s} {'cases/min':>10s} "
+        f"{'1->2 efficiency':>16s}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for label, (system, key, span, iterations) in SYSTEMS.items():
             dart = "DART" in label
@@ -93,8 +103,11 @@ def main() -> int:
                     rates[workers] = 60.0 * n / wall
                     eff = f"{100 * rates[2] / (2 * rates[1]):.0f} %" if workers == 2 else ""
                     note = f" ({failed} failed)" if failed and not (dart and args.quick) else ""
-                    print(f"{label:36s} {name:16s} {workers:7d} {n:5d} {wall:8.1f} {rates[workers]:10.1f} "
-                          f"{eff:>16s}{note}", flush=True)
+                    print(
+                        f"{label:36s} {name:16s} {workers:7d} {n:5d} {wall:8.1f} {rates[workers]:10.1f} "
+                        f"{eff:>16s}{note}",
+                        flush=True,
+                    )
     return 0
 
 

@@ -43,7 +43,9 @@ def build_test_fmu(directory: Path, name: str, c_source: str, model_description:
         pytest.skip("no C compiler")
     source = Path(directory) / f"{name}.c"
     source.write_text(c_source)
-    lib = compile_shared_library([source], [fmi_include_dir()], Path(directory) / f"{name}{fmpy.sharedLibraryExtension}")
+    lib = compile_shared_library(
+        [source], [fmi_include_dir()], Path(directory) / f"{name}{fmpy.sharedLibraryExtension}"
+    )
     path = Path(directory) / f"{name}.fmu"
     with zipfile.ZipFile(path, "w") as zf:
         zf.writestr("modelDescription.xml", model_description)

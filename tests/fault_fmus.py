@@ -12,8 +12,12 @@ from pathlib import Path
 
 from conftest import build_test_fmu
 
-FAULTS = {"segv": "*(volatile int *)0 = 1;", "abort": "abort();", "exit": "exit(3);",
-          "hang": 'fputs("fault_hang: hanging\\n", stderr); fflush(stderr); for (;;) pause();'}
+FAULTS = {
+    "segv": "*(volatile int *)0 = 1;",
+    "abort": "abort();",
+    "exit": "exit(3);",
+    "hang": 'fputs("fault_hang: hanging\\n", stderr); fflush(stderr); for (;;) pause();',
+}
 
 C_SOURCE = r"""
 #include <stdio.h>
@@ -105,8 +109,15 @@ def build_fault_fmu(directory: Path, fault: str) -> Path:
     return build_test_fmu(directory, name, C_SOURCE.replace("FAULT", FAULTS[fault]), XML.format(name=name))
 
 
-def system_file(directory: Path, fmu: Path, fail_time_s: float, step_s: float, stop_time_s: float,
-                isolate: bool = False, step_timeout_s: float | None = None) -> Path:
+def system_file(
+    directory: Path,
+    fmu: Path,
+    fail_time_s: float,
+    step_s: float,
+    stop_time_s: float,
+    isolate: bool = False,
+    step_timeout_s: float | None = None,
+) -> Path:
     """An FMU-only system file running ``fmu`` alone."""
     iso = "isolate = true\n" if isolate else ""
     if step_timeout_s is not None:

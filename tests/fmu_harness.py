@@ -27,8 +27,12 @@ class Slave:
         self.md = read_model_description(path)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.dir = extract(path)
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="test")
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName="test",
+        )
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=t0)
         self.fmu.enterInitializationMode()
@@ -149,8 +153,11 @@ def build_host(d: Path) -> Path:
     cc = shutil.which("cc")
     if cc is None:
         pytest.skip("no C compiler")
-    subprocess.run([cc, "-O1", f"-I{fmi_include_dir()}", "-o", str(d / "host"), str(d / "host.c"), "-ldl"],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [cc, "-O1", f"-I{fmi_include_dir()}", "-o", str(d / "host"), str(d / "host.c"), "-ldl"],
+        check=True,
+        capture_output=True,
+    )
     return d
 
 

@@ -49,8 +49,11 @@ CASES = {
     "delayed_time": ("msd_human_delayed", {"period_s": 0.8, "seed": 3}, _msd),
     "delayed_follow": ("msd_human_delayed", {"progression_mode": 1, "reaction_delay_s": 0.05}, _msd),
     "sensor_default": ("ft_sensor", {"seed": 7}, _force),
-    "sensor_biased": ("ft_sensor", {"noise_sigma_N": 0.0, "bias_y_N": 0.25, "drift_N_per_s": 0.5,
-                                    "delay_s": 0.0234, "sample_rate_Hz": 333.0}, _force),
+    "sensor_biased": (
+        "ft_sensor",
+        {"noise_sigma_N": 0.0, "bias_y_N": 0.25, "drift_N_per_s": 0.5, "delay_s": 0.0234, "sample_rate_Hz": 333.0},
+        _force,
+    ),
 }
 
 
@@ -61,11 +64,11 @@ def run_case(fmu_path: str, params: dict, inputs_at) -> np.ndarray:
 
     md = read_model_description(fmu_path)
     var = {v.name: v for v in md.modelVariables}
-    observed = [v.valueReference for v in md.modelVariables
-                if v.type == "Real" and v.causality in ("output", "local")]
+    observed = [v.valueReference for v in md.modelVariables if v.type == "Real" and v.causality in ("output", "local")]
     unzip = extract(fmu_path)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="reference")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="reference"
+    )
     try:
         fmu.instantiate()
         fmu.setupExperiment(startTime=0.0)

@@ -32,7 +32,9 @@ NOT_SUPPORTED(fmi2GetRealOutputDerivatives) NOT_SUPPORTED(fmi2CancelStep) NOT_SU
 NOT_SUPPORTED(fmi2GetIntegerStatus) NOT_SUPPORTED(fmi2GetStringStatus)
 """
 
-STAIR_C = COMMON_C + r"""
+STAIR_C = (
+    COMMON_C
+    + r"""
 typedef struct { int counter, terminated; double time, next_event; } Stair;
 
 API fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
@@ -118,6 +120,7 @@ API fmi2Status fmi2GetRealStatus(fmi2Component c, fmi2StatusKind s, fmi2Real *v)
     return s == fmi2LastSuccessfulTime ? fmi2OK : fmi2Discard;
 }
 """
+)
 
 STAIR_XML = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="stair" guid="{5a1d7e00-stair}"
@@ -134,7 +137,9 @@ STAIR_XML = """<?xml version="1.0" encoding="UTF-8"?>
 </fmiModelDescription>
 """
 
-FEEDTHROUGH_C = COMMON_C + r"""
+FEEDTHROUGH_C = (
+    COMMON_C
+    + r"""
 enum { GAIN, REAL_IN, REAL_OUT, REAL_AT_INIT, NREAL };
 enum { INT_IN, INT_OUT, ENUM_IN, ENUM_OUT, NINT };
 enum { BOOL_IN, BOOL_OUT, NBOOL };
@@ -219,6 +224,7 @@ API fmi2Status fmi2GetBooleanStatus(fmi2Component c, fmi2StatusKind s, fmi2Boole
 }
 API fmi2Status fmi2GetRealStatus(fmi2Component c, fmi2StatusKind s, fmi2Real *v) { return fmi2Discard; }
 """
+)
 
 FEEDTHROUGH_XML = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="feedthrough" guid="{5a1d7e01-feedthrough}"

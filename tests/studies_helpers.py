@@ -34,7 +34,8 @@ to = "controller.pos_{axis}_m"
 def fmu_system(directory: Path, human_model: str = "spring_human") -> Path:
     """paper-sim with the spring human as an FMU (``human_model``: ours or a .fmu path)."""
     path = Path(directory) / "sim-spring-fmu.toml"
-    path.write_text(f"""
+    path.write_text(
+        f"""
 [system]
 name = "sim-spring-fmu"
 description = "paper-sim, spring human FMU"
@@ -55,19 +56,23 @@ model = "ideal_robot"
 kind = "fmu"
 model = "{human_model}"
 parameters = {{ stiffness_N_per_m = 10.0, target_mode = 0 }}
-""" + CONNECTIONS)
+"""
+        + CONNECTIONS
+    )
     return path
 
 
-def write_study(directory: Path, body: str, system: Path = PYTHON_SYSTEM, name: str = "t",
-                iterations: int = 2) -> Path:
+def write_study(directory: Path, body: str, system: Path = PYTHON_SYSTEM, name: str = "t", iterations: int = 2) -> Path:
     path = Path(directory) / f"{name}.toml"
-    path.write_text(f"""
+    path.write_text(
+        f"""
 [study]
 name = "{name}"
 description = "test study"
 system = "{system}"
 iterations = {iterations}
 metrics = ["mean_path_error_m", "max_force_N", "force_function", "waypoints_added"]
-""" + body)
+"""
+        + body
+    )
     return path

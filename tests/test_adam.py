@@ -76,11 +76,14 @@ def test_bias_correction_needs_t_at_least_one():
         bias_correct(np.zeros(1), np.zeros(1), 0.9, 0.999, 0)
 
 
-@pytest.mark.parametrize("field,value,message", [
-    ("beta1", 1.0, "beta1 = 1.0: must be in [0, 1)"),
-    ("alpha_m", 0.0, "alpha_m = 0.0: must be > 0"),
-    ("moments", "sometimes", "moments = 'sometimes': must be one of ('per_iteration', 'per_update')"),
-])
+@pytest.mark.parametrize(
+    "field,value,message",
+    [
+        ("beta1", 1.0, "beta1 = 1.0: must be in [0, 1)"),
+        ("alpha_m", 0.0, "alpha_m = 0.0: must be > 0"),
+        ("moments", "sometimes", "moments = 'sometimes': must be one of ('per_iteration', 'per_update')"),
+    ],
+)
 def test_bad_parameters_are_rejected(field, value, message):
     with pytest.raises(LearningError) as info:
         AdamParams(**{field: value})

@@ -11,16 +11,16 @@ from wpl_mbd.analysis import convergence as cv
 from wpl_mbd.analysis.report import check_convergence
 from wpl_mbd.errors import ConfigError
 
-
 # ---------------------------------------------------------------------------- interval K_h
+
 
 @pytest.mark.parametrize("k_lo,k_hi", [(5.0, 20.0), (10.0, 10.0), (2.0, 300.0)])
 def test_robust_lambda_range_interval(k_lo, k_hi):
     lo, hi = cv.robust_lambda_range((k_lo, k_hi))
     assert lo == 0.0 and hi == pytest.approx(2.0 / k_hi)
     ks = np.linspace(k_lo, k_hi, 101)
-    assert np.all(np.abs(1 - 0.999 * hi * ks) < 1)          # just inside: all converge
-    assert np.any(np.abs(1 - 1.001 * hi * ks) >= 1)         # just outside: k_hi diverges
+    assert np.all(np.abs(1 - 0.999 * hi * ks) < 1)  # just inside: all converge
+    assert np.any(np.abs(1 - 1.001 * hi * ks) >= 1)  # just outside: k_hi diverges
 
 
 @pytest.mark.parametrize("lam", [0.005, 0.015, 0.05, 0.08, 0.099, 0.15])
@@ -55,6 +55,7 @@ def test_interval_validation():
 
 # ---------------------------------------------------------------------------- matrix sets
 
+
 def test_box_set_eigen_bounds_and_worst_case():
     S = cv.StiffnessSet.entrywise([[10.0, 3.0], [3.0, 8.0]], [[2.0, 1.0], [1.0, 2.0]])
     lo, hi = cv.eigen_bounds(S)
@@ -83,7 +84,7 @@ def test_ball_set_worst_case_nlpsol_vs_grid():
     sv = np.array([Kd[0, 0], Kd[0, 1], Kd[1, 1]])
     assert sv @ np.diag([0.25, 1.0, 0.25]) @ sv == pytest.approx(1.0)
     wc = cv.worst_case_contraction(0.1, S)
-    assert wc.rho_nlpsol >= wc.rho_grid - 1e-9            # optimum beats any grid point
+    assert wc.rho_nlpsol >= wc.rho_grid - 1e-9  # optimum beats any grid point
     assert wc.rho_nlpsol == pytest.approx(wc.rho_grid, abs=5e-3)
     assert wc.rho_nlpsol == pytest.approx(wc.rho_closed_form, abs=1e-6)
     # random feasible samples never exceed it
@@ -102,10 +103,11 @@ def test_non_spd_set_rejected():
 
 # ---------------------------------------------------------------------------- iterations
 
+
 def test_iterations_to_ratio():
     rho, ratio = 0.85, 0.05
     t = 0
-    while rho ** t > ratio:
+    while rho**t > ratio:
         t += 1
     assert cv.iterations_to_ratio(rho, ratio) == t == 19
     assert cv.iterations_to_ratio(1.0, 0.05) == math.inf
@@ -120,10 +122,13 @@ def test_check_convergence_paper_defaults_and_divergence():
     ok, rho, msg = check_convergence(0.25, 10.0)
     assert not ok and rho == pytest.approx(1.5) and "DOES NOT CONVERGE" in msg
     ok, rho, _ = check_convergence([0.1, 0.01], [[10.0, 6.0], [6.0, 10.0]])
-    assert ok and rho == pytest.approx(max(abs(np.linalg.eigvals(np.eye(2) - np.diag([0.1, 0.01]) @ [[10, 6], [6, 10]]))))
+    assert ok and rho == pytest.approx(
+        max(abs(np.linalg.eigvals(np.eye(2) - np.diag([0.1, 0.01]) @ [[10, 6], [6, 10]])))
+    )
 
 
 # ---------------------------------------------------------------------------- dead zone
+
 
 @pytest.mark.parametrize("lam", [0.015, 0.06])
 def test_dead_zone_residual_band(lam):
@@ -138,7 +143,7 @@ def test_dead_zone_residual_band(lam):
         if abs(F) > f_tau:
             E = E + lam * F
     assert abs(E) <= f_tau / K
-    assert abs(E) >= (1 - lam * K) * f_tau / K - 1e-12       # monotone (lam K < 1): stops at the edge
+    assert abs(E) >= (1 - lam * K) * f_tau / K - 1e-12  # monotone (lam K < 1): stops at the edge
     # library simulation agrees; without dead zone the ILC converges to 0
     sim = cv.simulate_ilc(lam, K, 0.2, 500, f_tau=f_tau)
     assert sim[-1, 0] == pytest.approx(E)
@@ -160,20 +165,21 @@ def test_dead_zone_matrix():
 
 # ---------------------------------------------------------------------------- noise floor
 
+
 @pytest.mark.parametrize("lam,K,M", [(0.015, 10.0, 1), (0.15, 10.0, 1), (0.015, 10.0, 4)])
 def test_noise_floor_closed_form_vs_monte_carlo(lam, K, M):
     sigma = 0.1
     nf = cv.noise_floor(lam, K, sigma, samples_per_waypoint=M)
-    closed = lam * sigma ** 2 / (M * K * (2 - lam * K))
+    closed = lam * sigma**2 / (M * K * (2 - lam * K))
     assert nf.closed_form_variance_m2 == pytest.approx(closed)
     assert nf.covariance_m2[0, 0] == pytest.approx(closed, rel=1e-10)
-    assert closed == pytest.approx(lam ** 2 * sigma ** 2 / M / (1 - (1 - lam * K) ** 2))
+    assert closed == pytest.approx(lam**2 * sigma**2 / M / (1 - (1 - lam * K) ** 2))
     rng = np.random.default_rng(2024)
     chains, burn = 20000, 400
     E = np.zeros(chains)
     samples = []
     for t in range(burn + 40):
-        n = rng.normal(scale=sigma, size=(M, chains)).mean(axis=0)   # average of M samples
+        n = rng.normal(scale=sigma, size=(M, chains)).mean(axis=0)  # average of M samples
         E = (1 - lam * K) * E + lam * n
         if t >= burn and (t - burn) % 10 == 0:
             samples.append(E.copy())
@@ -186,7 +192,7 @@ def test_noise_floor_matrix_diagonal_and_coupled():
     Lam = np.diag([0.015, 0.03])
     K = np.diag([10.0, 25.0])
     nf = cv.noise_floor(Lam, K, sigma, samples_per_waypoint=2)
-    per_axis = [lam * sigma ** 2 / (2 * k * (2 - lam * k)) for lam, k in [(0.015, 10.0), (0.03, 25.0)]]
+    per_axis = [lam * sigma**2 / (2 * k * (2 - lam * k)) for lam, k in [(0.015, 10.0), (0.03, 25.0)]]
     np.testing.assert_allclose(np.diag(nf.covariance_m2), per_axis, rtol=1e-10)
     assert nf.covariance_m2[0, 1] == pytest.approx(0.0, abs=1e-15)
     np.testing.assert_allclose(nf.std_m, np.sqrt(per_axis))

@@ -56,15 +56,29 @@ def test_analyze_writes_the_report_and_json(tmp_path, capsys):
 
 
 def test_a_divergent_parameter_set_is_reported_loudly(tmp_path, capsys, paper_sim):
-    text = (models_dir() / "paper-sim.toml").read_text().replace(
-        "learning_rate_m_per_N = 0.015 # lambda (Table I)", "learning_rate_m_per_N = 0.25  # lambda K_h = 2.5")
+    text = (
+        (models_dir() / "paper-sim.toml")
+        .read_text()
+        .replace("learning_rate_m_per_N = 0.015 # lambda (Table I)", "learning_rate_m_per_N = 0.25  # lambda K_h = 2.5")
+    )
     bad = tmp_path / "divergent.toml"
     bad.write_text(text)
     assert main(["analyze", str(bad), "--out", str(tmp_path / "a")]) == 1
     assert "DOES NOT CONVERGE" in (tmp_path / "a" / "report.md").read_text()
     assert "ILC DOES NOT CONVERGE: rho(I - lambda K_h) = 1.5 >= 1" in capsys.readouterr().err
-    main(["simulate", str(bad), "--method", "proposed", "--iterations", "2", "--out", str(tmp_path / "s"),
-          "--no-progress"])
+    main(
+        [
+            "simulate",
+            str(bad),
+            "--method",
+            "proposed",
+            "--iterations",
+            "2",
+            "--out",
+            str(tmp_path / "s"),
+            "--no-progress",
+        ]
+    )
     assert "WARNING (proposed): ILC DOES NOT CONVERGE" in capsys.readouterr().err
 
 
@@ -97,15 +111,37 @@ def test_co_simulation_is_stable_below_and_unstable_above_the_sampled_data_criti
 
     f = Path(__file__).resolve().parents[1] / "models" / "systems" / "paper-experiment.toml"
     start = [0.14, 0.68, 0.0]
-    probe = DartSawyer("probe", mode="tracking", stiffness_xy_N_per_m=500.0, damping_xy_N_s_per_m=60.0,
-                       start_x_m=start[0], start_y_m=start[1], start_z_m=start[2])
+    probe = DartSawyer(
+        "probe",
+        mode="tracking",
+        stiffness_xy_N_per_m=500.0,
+        damping_xy_N_s_per_m=60.0,
+        start_x_m=start[0],
+        start_y_m=start[1],
+        start_z_m=start[2],
+    )
     Hy = 1.0 / np.linalg.inv(probe.model.task_mass_matrix(probe.q_start))[1, 1]
-    loop = sd.SampledLoop(mg.RobotImpedance(Hy, 500.0, 60.0), mg.HumanArm(0.0, 0.0, 20000.0), "tracking",
-                          0.001, 100.0, 0.0, exchange="cosim")
+    loop = sd.SampledLoop(
+        mg.RobotImpedance(Hy, 500.0, 60.0),
+        mg.HumanArm(0.0, 0.0, 20000.0),
+        "tracking",
+        0.001,
+        100.0,
+        0.0,
+        exchange="cosim",
+    )
     crit = sd.critical_sensor_delay_fine_s(loop, 0.1)
     assert 0.01 < crit < 0.02
     for delay, unstable in ((crit - 0.002, False), (crit + 0.002, True)):
-        rec = cs._bench_run(f, {"mode": "tracking"}, "spring_human", {"stiffness_N_per_m": 20000.0, "target_mode": 0},
-                            [0.0, 2.0, 0.0], 1.5, {"delay_s": delay, "noise_sigma_N": 0.0}, track=True,
-                            start_m=start)
+        rec = cs._bench_run(
+            f,
+            {"mode": "tracking"},
+            "spring_human",
+            {"stiffness_N_per_m": 20000.0, "target_mode": 0},
+            [0.0, 2.0, 0.0],
+            1.5,
+            {"delay_s": delay, "noise_sigma_N": 0.0},
+            track=True,
+            start_m=start,
+        )
         assert cs._grows(rec, 1, 1.5) == unstable

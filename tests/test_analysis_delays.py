@@ -56,8 +56,11 @@ def _finite_margin_cases():
             for name, loc in dl.location_margins(mode, robot, human, SENSOR).items():
                 m = loc["margins"]
                 if 0.0 < m.delay_margin_s < 1.0:
-                    cases.append(pytest.param(loc["P"], loc["Q"], m.delay_margin_s, m.delay_crossover_rad_s,
-                                              id=f"{hname}-{mode}-{name}"))
+                    cases.append(
+                        pytest.param(
+                            loc["P"], loc["Q"], m.delay_margin_s, m.delay_crossover_rad_s, id=f"{hname}-{mode}-{name}"
+                        )
+                    )
     return cases
 
 

@@ -13,8 +13,8 @@ from scipy.optimize import brentq
 from wpl_mbd.analysis import margins as mg
 from wpl_mbd.analysis.report import AnalysisParams, analyze, to_jsonable
 
-
 # ---------------------------------------------------------------------------- closed forms
+
 
 @pytest.mark.parametrize("k,tau,T", [(2.0, 1.0, 0.1), (3.0, 0.5, 0.05), (10.0, 0.2, 0.01)])
 def test_first_order_plus_delay_closed_form(k, tau, T):
@@ -22,7 +22,7 @@ def test_first_order_plus_delay_closed_form(k, tau, T):
     m = mg.loop_margins(L)
     wc = math.sqrt(k * k - 1) / tau
     pm = math.pi - math.atan(wc * tau) - wc * T
-    assert m.gain_crossover_rad_s == pytest.approx(wc, rel=1e-9)          # Pade is all-pass
+    assert m.gain_crossover_rad_s == pytest.approx(wc, rel=1e-9)  # Pade is all-pass
     assert m.phase_margin_deg == pytest.approx(math.degrees(pm), abs=0.05)
     assert m.delay_margin_s == pytest.approx(pm / wc, rel=2e-3)
     # gain margin: phase crossover atan(w tau) + w T = pi, GM = sqrt(1 + (w tau)^2) / k
@@ -68,9 +68,9 @@ def test_loop_definitions_match_direct_formulas():
     num, den = ct.pade(tau, 5)
     for w in (0.3, 5.0, 80.0, 700.0):
         s = 1j * w
-        Y = 1 / (4.0 * s ** 2 + 20.0 * s + 0.0)
-        Yt = 1 / (4.0 * s ** 2 + 90.0 * s + 1000.0)
-        Z = 1.5 * s ** 2 + 15.0 * s + 10.0
+        Y = 1 / (4.0 * s**2 + 20.0 * s + 0.0)
+        Yt = 1 / (4.0 * s**2 + 90.0 * s + 1000.0)
+        Z = 1.5 * s**2 + 15.0 * s + 10.0
         S = np.polyval(num, s) / np.polyval(den, s)
         Lc = mg.interaction_loop("compliant", ROBOT_C, HUMAN, SENSOR)
         Lt = mg.interaction_loop("tracking", ROBOT_T, HUMAN, SENSOR)
@@ -88,6 +88,7 @@ def test_compliant_margins_by_hand():
     # L = Z_h / (H s^2 + K_v s), the sensor is not in the loop: |L(jw)| = 1 solved by hand
     def mag2(w):
         return ((10 - 1.5 * w * w) ** 2 + (15 * w) ** 2) / ((4 * w * w) ** 2 + (20 * w) ** 2)
+
     wc = brentq(lambda w: mag2(w) - 1, 1e-3, 1e3)
     L = complex((1.5 * (1j * wc) ** 2 + 15j * wc + 10) / (4 * (1j * wc) ** 2 + 20j * wc))
     pm = math.degrees(math.pi + np.angle(L))
@@ -134,11 +135,22 @@ def test_tracking_sensor_delay_destabilises_stiff_arm():
 
 # ---------------------------------------------------------------------------- report
 
+
 def test_analyze_paper_defaults(tmp_path):
     res = analyze(AnalysisParams(K_h_interval=(5.0, 20.0)), tmp_path)
     data = json.loads((tmp_path / "analysis.json").read_text())
-    for key in ("lambda_Kh", "converges", "contraction_per_iteration", "lambda_range",
-                "gain_margin_dB", "phase_margin_deg", "delay_margin_s", "robust", "noise_floor", "dead_zone"):
+    for key in (
+        "lambda_Kh",
+        "converges",
+        "contraction_per_iteration",
+        "lambda_range",
+        "gain_margin_dB",
+        "phase_margin_deg",
+        "delay_margin_s",
+        "robust",
+        "noise_floor",
+        "dead_zone",
+    ):
         assert key in data
     assert data["lambda_Kh"] == pytest.approx(0.15)
     assert data["converges"] is True

@@ -73,8 +73,9 @@ def test_lifted_map_of_a_fast_robot_is_the_independent_waypoint_map():
     lm = pf.lifted_map(fast, mg.HumanArm(0.0, 0.0, 200.0), 0.005, 133.0, 0.014, 11, 0.0175)
     assert lm["spectral_radius_lifted"] == pytest.approx(abs(1 - 0.005 * 133.0), abs=1e-3)
     assert lm["G_offdiagonal_max"] < 1e-3
-    slow = pf.lifted_map(mg.RobotImpedance(1.0, 50.0, 10.0), mg.HumanArm(0.0, 0.0, 200.0), 0.005, 133.0,
-                         0.014, 11, 0.0175)
+    slow = pf.lifted_map(
+        mg.RobotImpedance(1.0, 50.0, 10.0), mg.HumanArm(0.0, 0.0, 200.0), 0.005, 133.0, 0.014, 11, 0.0175
+    )
     assert slow["G_offdiagonal_max"] > 0.05  # a slow robot couples neighbouring waypoints
 
 

@@ -42,7 +42,7 @@ def _direct_run(robot, k, h, rate, delay_s, seconds):
         x = Ad @ x + Bd[:, 0] * u
         peaks.append(abs(x[0]))
     n = len(peaks)
-    return max(peaks[n // 2: 3 * n // 4]), max(peaks[3 * n // 4:])
+    return max(peaks[n // 2 : 3 * n // 4]), max(peaks[3 * n // 4 :])
 
 
 def test_sampled_spectral_radius_agrees_with_a_direct_step_by_step_run():

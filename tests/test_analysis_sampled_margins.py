@@ -8,7 +8,7 @@ import math
 import control
 import numpy as np
 import pytest
-from scipy import signal
+from scipy import optimize, signal
 
 from wpl_mbd.analysis import margins as mg
 from wpl_mbd.analysis import sampled_data as sd
@@ -37,26 +37,55 @@ def test_open_loop_closed_reproduces_the_monodromy(name):
     assert np.allclose(ev, em[: ev.size], atol=1e-9)
 
 
+def _independent_phase_margins(sys, dt):
+    """Every |L| = 1 crossing of python-control's own evaluation of the discrete system at
+    z = e^(j w dt), on a dense grid to the Nyquist frequency, refined by brentq: (w, PM in deg)."""
+
+    def mag(x):
+        return abs(complex(sys(np.exp(1j * x * dt)))) - 1.0
+
+    wn = math.pi / dt
+    w = np.concatenate([np.logspace(math.log10(wn) - 5, math.log10(wn), 20000)[:-1], [wn]])
+    m = np.abs(np.asarray(sys(np.exp(1j * w * dt))).ravel()) - 1.0
+    out = []
+    for i in np.nonzero(np.sign(m[:-1]) * np.sign(m[1:]) < 0)[0]:
+        wc = optimize.brentq(mag, w[i], w[i + 1], xtol=1e-13 * w[i + 1])
+        phase = math.degrees(np.angle(complex(sys(np.exp(1j * wc * dt)))))
+        out.append((wc, float(np.remainder(phase, 360.0) - 180.0)))
+    return out
+
+
 @pytest.mark.parametrize("name", LOOPS)
 def test_phase_margin_agrees_with_python_control_on_the_discrete_system(name):
     loop = LOOPS[name]
     r = sm.discrete_margins(loop)
     sys = control.ss(*loop.open_loop())
     gm, pm, _, wpc, wgc, _ = control.stability_margins(sys)
-    if math.isinf(pm):
+    # the reference: the crossings of |L(e^(j w dt))| = 1 of python-control's evaluation of the
+    # state-space system (not our frequency_response), found by brentq on a 20000-point grid;
+    # python-control's headline PM comes from polynomial roots in (z, 1/z), whose accuracy depends
+    # on its version (0.10.2 reports a crossover of the compliant msd loop where |L| = 0.980), so
+    # it is not the reference
+    ref = _independent_phase_margins(sys, loop.open_loop()[4])
+    if not ref:
         assert math.isinf(r["phase_margin_deg"]) and not r["crossovers"]
+        assert math.isinf(pm)
     else:
-        # python-control finds |L| = 1 from polynomial roots (z, 1/z); for the compliant msd loop
-        # that is off by 0.1 deg / 0.6 % (|L| = 0.992 at its crossover), so also against its FRD
-        # route on a dense grid, which uses brentq on the response like ours
-        assert r["phase_margin_deg"] == pytest.approx(pm, abs=0.2)
-        assert r["crossover_rad_s"] == pytest.approx(wgc, rel=0.01)
+        assert len(r["crossovers"]) == len(ref)
+        for c, (w_ref, pm_ref) in zip(r["crossovers"], ref, strict=True):
+            assert c["w_rad_s"] == pytest.approx(w_ref, rel=1e-8)
+            assert c["phase_margin_deg"] == pytest.approx(pm_ref, abs=1e-6)
+        w_head, pm_head = min(ref, key=lambda c: abs(c[1]))
+        assert r["phase_margin_deg"] == pytest.approx(pm_head, abs=1e-6)
+        assert r["crossover_rad_s"] == pytest.approx(w_head, rel=1e-8)
+        # python-control's FRD route (brentq-free interpolation of a given response) is the defined
+        # one on a response: on a dense grid of the reference evaluation it agrees to its grid
         A, B, C, D, dt = loop.open_loop()
         w = np.linspace(1e-2, math.pi / dt, 4001)
-        frd = control.frd(sm.frequency_response(A, B, C, D, dt, w), w)
+        frd = control.frd(np.asarray(sys(np.exp(1j * w * dt))).ravel(), w)
         _, pm_f, _, _, wgc_f, _ = control.stability_margins(frd)
-        assert r["phase_margin_deg"] == pytest.approx(pm_f, abs=1e-3)
-        assert r["crossover_rad_s"] == pytest.approx(wgc_f, rel=1e-4)
+        assert pm_head == pytest.approx(pm_f, abs=1e-3)
+        assert w_head == pytest.approx(wgc_f, rel=1e-4)
         assert r["crossover_rad_s"] < r["nyquist_rad_s"]
     # gain margin: python-control's headline where it reports one; at the Nyquist end (z = -1, which its
     # polynomial search leaves out) 1/|L(-1)| from python-control's own evaluation; and in every case the
@@ -138,8 +167,9 @@ def test_tracking_extra_sensor_periods_equal_to_the_phase_margin_reach_the_bound
     dirs = [c["direction"] for c in r["crossovers"]]
     assert dirs == ["rising", "falling"]
     d_star = r["delay_margin_samples"]
-    assert d_star == pytest.approx(math.radians(r["crossovers"][1]["phase_margin_deg"])
-                                   / (r["crossovers"][1]["w_rad_s"] * 0.01))
+    assert d_star == pytest.approx(
+        math.radians(r["crossovers"][1]["phase_margin_deg"]) / (r["crossovers"][1]["w_rad_s"] * 0.01)
+    )
     lo, hi = math.floor(d_star), math.ceil(d_star)
     # whole sensor periods of extra delay at the sensor's output = sensor delay + d T
     assert _run_tracking(TRACKING, 20000.0, 0.001, 100.0, 0.01 + lo * 0.01, 20.0) < 1.0

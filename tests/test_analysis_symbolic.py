@@ -10,13 +10,13 @@ from wpl_mbd.analysis import ilc_symbolic as sym
 from wpl_mbd.analysis.convergence import contraction
 from wpl_mbd.errors import ConfigError
 
-
 # ---------------------------------------------------------------------------- expansion helper
+
 
 def test_expand_polynomial_cancels_like_terms_and_keeps_real_ones():
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     assert sym.expand_polynomial((x + y) ** 2 - x * x - 2 * x * y - y * y, [x, y]) == {}
-    assert sym.expand_polynomial(3 * x * y ** 2 - 1, [x, y]) == {(1, 2): 3.0, (0, 0): -1.0}
+    assert sym.expand_polynomial(3 * x * y**2 - 1, [x, y]) == {(1, 2): 3.0, (0, 0): -1.0}
     # casadi.simplify alone does not cancel this, which is why the expansion exists
     assert not ca.simplify((x + y) ** 2 - x * x - 2 * x * y - y * y).is_zero()
 
@@ -31,9 +31,11 @@ def test_expand_polynomial_rejects_non_polynomials():
 
 # ---------------------------------------------------------------------------- error map
 
+
 @pytest.mark.parametrize("n", [1, 2, 3])
-@pytest.mark.parametrize("stiffness,gain", [("scalar", "scalar"), ("matrix", "scalar"),
-                                            ("matrix", "diagonal"), ("matrix", "full")])
+@pytest.mark.parametrize(
+    "stiffness,gain", [("scalar", "scalar"), ("matrix", "scalar"), ("matrix", "diagonal"), ("matrix", "full")]
+)
 def test_error_map_is_I_minus_lambda_K(n, stiffness, gain):
     emap = sym.derive_error_map(n, stiffness, gain)
     assert emap.affine_residual_zero and emap.matches_closed_form
@@ -58,6 +60,7 @@ def test_error_map_is_I_minus_lambda_K(n, stiffness, gain):
 
 # ---------------------------------------------------------------------------- Eq. 17
 
+
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_eq17_difference_simplifies_to_zero_scalar_Kh(n):
     chk = sym.verify_eq17(n)
@@ -76,7 +79,7 @@ def test_eq17_scalar_built_independently_in_casadi_and_sympy():
     # second opinion from sympy (not used by the library)
     sp = pytest.importorskip("sympy")
     l_, k_, e_, p_ = sp.symbols("l k e p")
-    assert sp.expand(((1 - l_ * k_) * e_) ** 2 * p_ - e_ ** 2 * p_ - l_ * k_ * (l_ * k_ - 2) * e_ ** 2 * p_) == 0
+    assert sp.expand(((1 - l_ * k_) * e_) ** 2 * p_ - e_**2 * p_ - l_ * k_ * (l_ * k_ - 2) * e_**2 * p_) == 0
 
 
 def test_paper_printed_middle_line_has_sign_typo():
@@ -87,6 +90,7 @@ def test_paper_printed_middle_line_has_sign_typo():
 
 
 # ---------------------------------------------------------------------------- matrix case
+
 
 def _random_spd(rng, n, lo=1.0, hi=60.0):
     Q, _ = np.linalg.qr(rng.normal(size=(n, n)))

@@ -17,8 +17,10 @@ SYSTEM = ROOT / "models" / "systems" / "paper-experiment.toml"
 
 
 def _copy(tmp_path: Path, name: str, damping: float | None = None, extra: str = "") -> Path:
-    text = SYSTEM.read_text().replace('scenario = "../paper-experiment.toml"',
-                                      f'scenario = "{(ROOT / "models" / "paper-experiment.toml").as_posix()}"')
+    text = SYSTEM.read_text().replace(
+        'scenario = "../paper-experiment.toml"',
+        f'scenario = "{(ROOT / "models" / "paper-experiment.toml").as_posix()}"',
+    )
     if damping is not None:
         text = text.replace("damping_N_s_per_m = 20.0", f"damping_N_s_per_m = {damping}")
     path = tmp_path / name
@@ -27,8 +29,9 @@ def _copy(tmp_path: Path, name: str, damping: float | None = None, extra: str = 
 
 
 def _robot_force_dm(params) -> float:
-    locs = dl.location_margins(params.mode, params.compliant, params.human(params.human_stiffness_N_per_m),
-                               params.sensor())
+    locs = dl.location_margins(
+        params.mode, params.compliant, params.human(params.human_stiffness_N_per_m), params.sensor()
+    )
     return locs["robot_impedance_force"]["margins"].delay_margin_s
 
 
@@ -64,7 +67,9 @@ def test_changing_the_fmu_damping_in_a_copy_changes_the_report(paper, tmp_path):
     res = analyze(p1, tmp_path / "report")
     data = json.loads((tmp_path / "report" / "analysis.json").read_text())
     assert data["human"]["damping_Ns_per_m"] == 40.0
-    assert "damped.toml components.human.parameters.damping_N_s_per_m" in (tmp_path / "report" / "report.md").read_text()
+    assert (
+        "damped.toml components.human.parameters.damping_N_s_per_m" in (tmp_path / "report" / "report.md").read_text()
+    )
     for mode in ("compliant", "tracking"):
         m = data["margins"][mode]
         assert {"phase_margin_deg", "delay_margin_s", "L_inf", "crossovers", "delays"} <= set(m)

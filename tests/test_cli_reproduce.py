@@ -9,8 +9,16 @@ import pytest
 from wpl_mbd.cli import main
 from wpl_mbd.config import models_dir
 
-KEYS = {"iteration", "force_function", "max_force_N", "mean_force_N", "mean_path_error_m", "max_path_error_m",
-        "period_s", "waypoints_added"}
+KEYS = {
+    "iteration",
+    "force_function",
+    "max_force_N",
+    "mean_force_N",
+    "mean_path_error_m",
+    "max_path_error_m",
+    "period_s",
+    "waypoints_added",
+}
 
 
 @pytest.fixture(scope="module")
@@ -54,15 +62,31 @@ def test_reproduction_shows_the_papers_force_claims(reproduced):
 
 
 def test_same_config_gives_the_same_numbers(reproduced, tmp_path):
-    assert main(["simulate", str(models_dir() / "paper-sim.toml"), "--method", "proposed", "--out", str(tmp_path),
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(models_dir() / "paper-sim.toml"),
+                "--method",
+                "proposed",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     again = json.loads((tmp_path / "metrics.json").read_text())["methods"]["proposed"]
     first = json.loads((reproduced / "metrics.json").read_text())["methods"]["proposed"]
     assert again == first
 
 
 def test_a_run_that_fails_half_way_keeps_what_it_recorded(tmp_path, capsys):
-    text = (models_dir() / "paper-sim.toml").read_text().replace("iteration_timeout_s = 600.0", "iteration_timeout_s = 30.0")
+    text = (
+        (models_dir() / "paper-sim.toml")
+        .read_text()
+        .replace("iteration_timeout_s = 600.0", "iteration_timeout_s = 30.0")
+    )
     scenario = tmp_path / "short-timeout.toml"
     scenario.write_text(text)
     out = tmp_path / "out"
@@ -87,5 +111,7 @@ def test_help_of_every_command():
     for args in (["--help"], ["reproduce", "--help"], ["simulate", "--help"]):
         proc = subprocess.run([sys.executable, "-m", "wpl_mbd.cli", *args], capture_output=True, text=True)
         assert proc.returncode == 0 and "usage: wpl-mbd" in proc.stdout
-    assert "reproduce" in subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "--help"], capture_output=True,
-                                         text=True).stdout
+    assert (
+        "reproduce"
+        in subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "--help"], capture_output=True, text=True).stdout
+    )

@@ -36,7 +36,9 @@ def test_sim_path_is_the_papers_w_tar_with_0_02_i():
     path = load_scenario("paper-sim").path.geometry()
     for i in range(31):
         x = -0.7 + 0.02 * i
-        assert path.y(x) == pytest.approx(0.2 * __import__("math").sin(10 / 3 * __import__("math").pi * (-0.3 + 0.02 * i)) + 0.44)
+        assert path.y(x) == pytest.approx(
+            0.2 * __import__("math").sin(10 / 3 * __import__("math").pi * (-0.3 + 0.02 * i)) + 0.44
+        )
 
 
 def test_out_of_range_value_names_file_key_value_and_range(tmp_path):
@@ -59,7 +61,10 @@ def test_missing_key_is_named(tmp_path):
     path = write_variant(tmp_path, "replan_radius_m = 0.002       # R (Table I)\n", "")
     with pytest.raises(ConfigError) as info:
         load_scenario(path)
-    assert str(info.value) == f"{path}: learning.replan_radius_m: missing: this key is required (every parameter is explicit)"
+    assert (
+        str(info.value)
+        == f"{path}: learning.replan_radius_m: missing: this key is required (every parameter is explicit)"
+    )
 
 
 def test_bad_choice_names_the_allowed_values(tmp_path):
@@ -79,7 +84,10 @@ def test_cross_field_check_names_the_section(tmp_path):
 
 def test_wrong_type_and_bad_syntax(tmp_path):
     path = write_variant(tmp_path, "count = 31", 'count = "many"')
-    with pytest.raises(ConfigError, match=r"waypoints.count = 'many': must be an integer \(e.g. 8\), not a TOML string; strings, booleans and floats are not converted"):
+    with pytest.raises(
+        ConfigError,
+        match=r"waypoints.count = 'many': must be an integer \(e.g. 8\), not a TOML string; strings, booleans and floats are not converted",
+    ):
         load_scenario(path)
     path.write_text("[scenario\nname = 1")
     with pytest.raises(ConfigError, match=r"bad.toml: not valid TOML: .*line 1"):
@@ -87,5 +95,8 @@ def test_wrong_type_and_bad_syntax(tmp_path):
 
 
 def test_unknown_scenario_name_lists_known_ones():
-    with pytest.raises(ConfigError, match=r"no such scenario file; scenarios in models/: \[.*'paper-experiment', 'paper-experiment-leader', 'paper-sim'"):
+    with pytest.raises(
+        ConfigError,
+        match=r"no such scenario file; scenarios in models/: \[.*'paper-experiment', 'paper-experiment-leader', 'paper-sim'",
+    ):
         load_scenario("paper-simulation")

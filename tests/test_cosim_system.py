@@ -12,14 +12,22 @@ class Gain(Component):
 
     def __init__(self, name, k=2.0, unit="m"):
         super().__init__(name)
-        self.description = ComponentDescription("gain", (Port("u", unit),), (Port("y", unit),),
-                                                feedthrough=frozenset({("u", "y")}))
+        self.description = ComponentDescription(
+            "gain", (Port("u", unit),), (Port("y", unit),), feedthrough=frozenset({("u", "y")})
+        )
         self.k, self.u = k, 0.0
 
-    def initialize(self, t0): pass
-    def set_inputs(self, values): self.u = values.get("u", self.u)
-    def get_outputs(self): return {"y": self.k * self.u}
-    def do_step(self, t, h): pass
+    def initialize(self, t0):
+        pass
+
+    def set_inputs(self, values):
+        self.u = values.get("u", self.u)
+
+    def get_outputs(self):
+        return {"y": self.k * self.u}
+
+    def do_step(self, t, h):
+        pass
 
 
 class Integrator(Component):
@@ -30,9 +38,14 @@ class Integrator(Component):
         self.description = ComponentDescription("int", (Port("u", "m"),), (Port("y", "m"),), feedthrough=frozenset())
         self.x, self.u, self.fail = x0, 0.0, fail_after_s
 
-    def initialize(self, t0): pass
-    def set_inputs(self, values): self.u = values.get("u", self.u)
-    def get_outputs(self): return {"y": self.x}
+    def initialize(self, t0):
+        pass
+
+    def set_inputs(self, values):
+        self.u = values.get("u", self.u)
+
+    def get_outputs(self):
+        return {"y": self.x}
 
     def do_step(self, t, h):
         if self.fail is not None and t >= self.fail:
@@ -54,13 +67,17 @@ def test_algebraic_loop_is_reported_with_its_ports():
     sys_conns = [Connection("a.y", "b.u"), Connection("b.y", "a.u")]
     with pytest.raises(ConnectionError_) as info:
         System([Gain("a"), Gain("b")], sys_conns, file="sys.toml")
-    assert str(info.value) == ("sys.toml: algebraic loop: a.y -> b.y -> a.y; break it by marking one connection "
-                               "in the loop `delayed = true` in the system file")
+    assert str(info.value) == (
+        "sys.toml: algebraic loop: a.y -> b.y -> a.y; break it by marking one connection "
+        "in the loop `delayed = true` in the system file"
+    )
 
 
 def test_a_delayed_connection_breaks_the_loop_with_the_previous_value():
-    sys = System([Gain("a", 0.5), Gain("b", 1.0), Integrator("src", x0=1.0)],
-                 [Connection("src.y", "a.u"), Connection("a.y", "b.u"), Connection("b.y", "src.u", delayed=True)])
+    sys = System(
+        [Gain("a", 0.5), Gain("b", 1.0), Integrator("src", x0=1.0)],
+        [Connection("src.y", "a.u"), Connection("a.y", "b.u"), Connection("b.y", "src.u", delayed=True)],
+    )
     master = Master(sys, 1.0)
     master.initialize()
     master.run(3)
@@ -68,11 +85,20 @@ def test_a_delayed_connection_breaks_the_loop_with_the_previous_value():
     assert master.recorder["src.y"].tolist() == [1.0, 1.0, 1.5]
 
 
-@pytest.mark.parametrize("conn,message", [
-    (Connection("x.y", "g.u"), "connection x.y -> g.u: unknown component 'x'; components are ['g', 'i']"),
-    (Connection("i.u", "g.u"), "connection i.u -> g.u: 'i.u' is an input of 'i'; a connection starts at an output: ['y']"),
-    (Connection("i.y", "g.v"), "connection i.y -> g.v: 'g.v' is not a port of 'g'; a connection ends at an input: ['u']"),
-])
+@pytest.mark.parametrize(
+    "conn,message",
+    [
+        (Connection("x.y", "g.u"), "connection x.y -> g.u: unknown component 'x'; components are ['g', 'i']"),
+        (
+            Connection("i.u", "g.u"),
+            "connection i.u -> g.u: 'i.u' is an input of 'i'; a connection starts at an output: ['y']",
+        ),
+        (
+            Connection("i.y", "g.v"),
+            "connection i.y -> g.v: 'g.v' is not a port of 'g'; a connection ends at an input: ['u']",
+        ),
+    ],
+)
 def test_bad_connections_name_the_connection(conn, message):
     with pytest.raises(ConnectionError_) as info:
         System([Gain("g"), Integrator("i")], [conn, Connection("g.y", "i.u")])
@@ -90,12 +116,16 @@ def test_unconnected_required_input_and_double_feed():
         System([Gain("g"), Integrator("i")], [Connection("i.y", "g.u")])
     assert str(info.value) == "required input 'i.u' (m) is not connected"
     with pytest.raises(ConnectionError_, match="input 'g.u' is already fed by 'i.y'"):
-        System([Gain("g"), Integrator("i"), Integrator("j")],
-               [Connection("i.y", "g.u"), Connection("j.y", "g.u"), Connection("g.y", "i.u"), Connection("g.y", "j.u")])
+        System(
+            [Gain("g"), Integrator("i"), Integrator("j")],
+            [Connection("i.y", "g.u"), Connection("j.y", "g.u"), Connection("g.y", "i.u"), Connection("g.y", "j.u")],
+        )
 
 
 def test_a_failing_component_is_named_and_the_record_is_kept():
-    sys = System([Gain("g", -1.0), Integrator("i", fail_after_s=0.25)], [Connection("i.y", "g.u"), Connection("g.y", "i.u")])
+    sys = System(
+        [Gain("g", -1.0), Integrator("i", fail_after_s=0.25)], [Connection("i.y", "g.u"), Connection("g.y", "i.u")]
+    )
     master = Master(sys, 0.1)
     master.initialize()
     with pytest.raises(ComponentError) as info:
@@ -112,11 +142,20 @@ class Signal(Component):
         self.description = ComponentDescription("signal", (), (Port("y", "m"),), feedthrough=frozenset())
         self.values, self.k, self.stop_after = list(values), 0, stop_after
 
-    def initialize(self, t0): self.k = 0
-    def set_inputs(self, values): pass
-    def get_outputs(self): return {"y": self.values[self.k]}
-    def do_step(self, t, h): self.k += 1
-    def terminate_requested(self): return self.stop_after is not None and self.k >= self.stop_after
+    def initialize(self, t0):
+        self.k = 0
+
+    def set_inputs(self, values):
+        pass
+
+    def get_outputs(self):
+        return {"y": self.values[self.k]}
+
+    def do_step(self, t, h):
+        self.k += 1
+
+    def terminate_requested(self):
+        return self.stop_after is not None and self.k >= self.stop_after
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
@@ -133,8 +172,10 @@ def test_a_non_finite_output_stops_the_run_before_any_input_receives_it(bad):
     master.initialize()
     with pytest.raises(ComponentError) as info:
         master.run(10)
-    assert str(info.value) == (f"component 'src' at t = 0.3 s: output 'y' = {bad!r} is not finite (it feeds g.u); "
-                               "the run stops before the value spreads")
+    assert str(info.value) == (
+        f"component 'src' at t = 0.3 s: output 'y' = {bad!r} is not finite (it feeds g.u); "
+        "the run stops before the value spreads"
+    )
     assert received == [1.0, 1.0, 2.0, 3.0]  # initialisation, t = 0, 0.1, 0.2: never the bad value
     assert master.recorder["src.y"].tolist() == [1.0, 2.0, 3.0]
 
@@ -163,11 +204,13 @@ class Latch(Component):
 
     def __init__(self, name):
         super().__init__(name)
-        self.description = ComponentDescription("latch", (Port("u", "m"),), (Port("y", "m"), Port("u0", "m")),
-                                                feedthrough=frozenset({("u", "y")}))
+        self.description = ComponentDescription(
+            "latch", (Port("u", "m"),), (Port("y", "m"), Port("u0", "m")), feedthrough=frozenset({("u", "y")})
+        )
         self.u, self.u0, self.calls = 0.0, None, []
 
-    def initialize(self, t0): raise AssertionError("the master uses enter/exit_initialization")
+    def initialize(self, t0):
+        raise AssertionError("the master uses enter/exit_initialization")
 
     def enter_initialization(self, t0):
         self.calls.append("enter")
@@ -180,8 +223,11 @@ class Latch(Component):
         self.calls.append("set")
         self.u = values["u"]
 
-    def get_outputs(self): return {"y": self.u, "u0": self.u0 if self.u0 is not None else float(-1)}
-    def do_step(self, t, h): pass
+    def get_outputs(self):
+        return {"y": self.u, "u0": self.u0 if self.u0 is not None else float(-1)}
+
+    def do_step(self, t, h):
+        pass
 
 
 def test_connected_inputs_at_t0_are_set_in_initialisation_mode_in_order():

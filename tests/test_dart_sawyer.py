@@ -59,9 +59,12 @@ class UrdfChain:
             i = {k: float(v) for k, v in inertia.items()}
             self.links[link.get("name")] = dict(
                 mass=float(inertial.find("mass").get("value")),
-                com=_vec(origin.get("xyz")), rot=_rpy(_vec(origin.get("rpy"))),
-                inertia=np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
-                                  [i["ixz"], i["iyz"], i["izz"]]]))
+                com=_vec(origin.get("xyz")),
+                rot=_rpy(_vec(origin.get("rpy"))),
+                inertia=np.array(
+                    [[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]], [i["ixz"], i["iyz"], i["izz"]]]
+                ),
+            )
         joints = {j.find("child").get("link"): j for j in root.findall("joint")}
         chain, link = [], "right_hand"
         while link in joints:
@@ -70,13 +73,18 @@ class UrdfChain:
         self.joints = []
         for j in reversed(chain):
             origin, limit = j.find("origin"), j.find("limit")
-            self.joints.append(dict(
-                type=j.get("type"), child=j.find("child").get("link"),
-                pos=_vec(origin.get("xyz")), rot=_rpy(_vec(origin.get("rpy"))),
-                axis=_vec(j.find("axis").get("xyz") if j.find("axis") is not None else "0 0 1"),
-                effort=float(limit.get("effort")) if limit is not None else None,
-                lower=float(limit.get("lower")) if limit is not None else None,
-                upper=float(limit.get("upper")) if limit is not None else None))
+            self.joints.append(
+                dict(
+                    type=j.get("type"),
+                    child=j.find("child").get("link"),
+                    pos=_vec(origin.get("xyz")),
+                    rot=_rpy(_vec(origin.get("rpy"))),
+                    axis=_vec(j.find("axis").get("xyz") if j.find("axis") is not None else "0 0 1"),
+                    effort=float(limit.get("effort")) if limit is not None else None,
+                    lower=float(limit.get("lower")) if limit is not None else None,
+                    upper=float(limit.get("upper")) if limit is not None else None,
+                )
+            )
         self.revolute = [j for j in self.joints if j["type"] == "revolute"]
         self.effort = np.array([j["effort"] for j in self.revolute])
         self.lower = np.array([j["lower"] for j in self.revolute])
@@ -173,7 +181,7 @@ def run(r, seconds, **inputs):
     """Hold ``inputs`` and step; return the task-frame hand positions after every 1 ms step."""
     r.set_inputs(inputs)
     out = []
-    for k in range(round(seconds / H)):
+    for _ in range(round(seconds / H)):
         r.do_step(r.t, H)
         o = r.get_outputs()
         out.append([o["pos_x_m"], o["pos_y_m"], o["pos_z_m"]])
@@ -225,8 +233,9 @@ def test_holding_the_independent_gravity_torque_keeps_the_arm_still(ref):
 def test_linear_jacobian_matches_finite_differences_of_own_fk(ref, robot):
     eps = 1e-6
     for q in random_poses(ref, 5, seed=3):
-        fd = np.column_stack([(ref.hand_position(q + eps * e) - ref.hand_position(q - eps * e)) / (2 * eps)
-                              for e in np.eye(7)])
+        fd = np.column_stack(
+            [(ref.hand_position(q + eps * e) - ref.hand_position(q - eps * e)) / (2 * eps) for e in np.eye(7)]
+        )
         np.testing.assert_allclose(robot.linear_jacobian(q), fd, rtol=0, atol=1e-8)
         np.testing.assert_allclose(robot.hand_position(q), ref.hand_position(q), rtol=0, atol=1e-12)
 
@@ -283,9 +292,17 @@ def test_reference_step_in_y_settles_as_eq3_predicts(ref):
 def test_compliant_static_displacement_is_force_over_stiffness_and_plane_holds():
     k, force = 2000.0, np.array([12.0, 16.0, 0.0])  # 20 N in the plane
     r = make(mode="compliant", stiffness_xy_N_per_m=k)
-    pos = run(r, 1.5, **ref_at(0.0, 0.5),
-              **{"ext_force_x_N": force[0], "ext_force_y_N": force[1], "meas_force_x_N": force[0],
-                 "meas_force_y_N": force[1]})  # compliant mode ignores the sensor
+    pos = run(
+        r,
+        1.5,
+        **ref_at(0.0, 0.5),
+        **{
+            "ext_force_x_N": force[0],
+            "ext_force_y_N": force[1],
+            "meas_force_x_N": force[0],
+            "meas_force_y_N": force[1],
+        },
+    )  # compliant mode ignores the sensor
     np.testing.assert_allclose(pos[-1, :2] - [0.0, 0.5], force[:2] / k, rtol=1e-3)
     assert np.abs(pos[:, 2]).max() < 1e-3
 
@@ -324,8 +341,12 @@ def test_commanded_and_applied_torques_stay_within_the_urdf_effort_limits(ref):
         assert np.all(np.abs(r.last_torque) <= ref.effort)
         assert np.all((r.q > ref.lower) & (r.q < ref.upper))  # no joint-limit impulses
         # The torque DART applied, recovered from the motion: M ddq + c + g - J_v^T F_ext.
-        applied = (ref.mass_matrix(q) @ (r.dq - dq) / H + r.coriolis(q, dq) + ref.gravity(q)
-                   - ref.point_jacobian(q, "right_hand", np.zeros(3))[0].T @ force)
+        applied = (
+            ref.mass_matrix(q) @ (r.dq - dq) / H
+            + r.coriolis(q, dq)
+            + ref.gravity(q)
+            - ref.point_jacobian(q, "right_hand", np.zeros(3))[0].T @ force
+        )
         np.testing.assert_allclose(applied, r.last_torque, rtol=0, atol=1e-6)
         peak = np.maximum(peak, np.abs(applied) / ref.effort)
     assert r.saturated_steps > 0  # the law did ask for more than the limits
@@ -338,8 +359,10 @@ def test_default_task_origin_reaches_both_paper_paths():
     """Tracking at 0.1 m/s along the experiment and simulation paths (Sec. IV, V)."""
     xe = np.linspace(0.0, 0.56, 41)
     xs = np.linspace(-0.7, -0.1, 31)
-    paths = [np.c_[xe, 0.18 * np.sin(np.pi * xe / 0.28) + 0.5],
-             np.c_[xs, 0.2 * np.sin(10 / 3 * np.pi * (xs + 0.4)) + 0.44]]
+    paths = [
+        np.c_[xe, 0.18 * np.sin(np.pi * xe / 0.28) + 0.5],
+        np.c_[xs, 0.2 * np.sin(10 / 3 * np.pi * (xs + 0.4)) + 0.44],
+    ]
     for path in paths:
         r = make(start_x_m=path[0, 0], start_y_m=path[0, 1])
         lower, upper = r.model.q_lower, r.model.q_upper
@@ -353,8 +376,9 @@ def test_default_task_origin_reaches_both_paper_paths():
                 r.do_step(r.t, H)
                 if k % 10 == 0:
                     o = r.get_outputs()
-                    worst_error = max(worst_error, math.dist([o["pos_x_m"], o["pos_y_m"], o["pos_z_m"]],
-                                                             [*(p + vel * H), 0.0]))
+                    worst_error = max(
+                        worst_error, math.dist([o["pos_x_m"], o["pos_y_m"], o["pos_z_m"]], [*(p + vel * H), 0.0])
+                    )
                     worst_margin = min(worst_margin, np.min(np.r_[r.q - lower, upper - r.q]))
         assert worst_error < 1e-3
         assert worst_margin > 0.5
@@ -362,16 +386,27 @@ def test_default_task_origin_reaches_both_paper_paths():
 
 
 # -- errors -------------------------------------------------------------------------------
-@pytest.mark.parametrize("key, value, message", [
-    ("stiffness_xy_N_per_m", -1.0, "stiffness_xy_N_per_m = -1.0: must be a number in [0, 100000] N/m"),
-    ("damping_z_N_s_per_m", "high", "damping_z_N_s_per_m = 'high': must be a number in [0, 10000] N.s/m"),
-    ("mode", "admittance", "mode = 'admittance': must be one of tracking, compliant"),
-    ("control_period_s", 0.0, "control_period_s = 0.0: must be a number in [0.0001, 0.01] s"),
-    ("damping_xy_N_s_per_m", 400.0, "damping_xy_N_s_per_m = 400.0: must be <= 300 N.s/m with control_period_s "
-     "= 0.001 s (stability of the explicit control law, Lambda >= 0.3 kg)"),
-    ("urdf_path", "/nonexistent.urdf", "urdf_path = '/nonexistent.urdf': must be the path of an existing URDF file"),
-    ("stifness_xy_N_per_m", 1.0, "stifness_xy_N_per_m = 1.0: unknown parameter; allowed: urdf_path, mode, "),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("stiffness_xy_N_per_m", -1.0, "stiffness_xy_N_per_m = -1.0: must be a number in [0, 100000] N/m"),
+        ("damping_z_N_s_per_m", "high", "damping_z_N_s_per_m = 'high': must be a number in [0, 10000] N.s/m"),
+        ("mode", "admittance", "mode = 'admittance': must be one of tracking, compliant"),
+        ("control_period_s", 0.0, "control_period_s = 0.0: must be a number in [0.0001, 0.01] s"),
+        (
+            "damping_xy_N_s_per_m",
+            400.0,
+            "damping_xy_N_s_per_m = 400.0: must be <= 300 N.s/m with control_period_s "
+            "= 0.001 s (stability of the explicit control law, Lambda >= 0.3 kg)",
+        ),
+        (
+            "urdf_path",
+            "/nonexistent.urdf",
+            "urdf_path = '/nonexistent.urdf': must be the path of an existing URDF file",
+        ),
+        ("stifness_xy_N_per_m", 1.0, "stifness_xy_N_per_m = 1.0: unknown parameter; allowed: urdf_path, mode, "),
+    ],
+)
 def test_bad_parameter_names_the_parameter_value_and_range(key, value, message):
     with pytest.raises(ConfigError) as info:
         DartSawyer("robot", **{key: value})
@@ -380,8 +415,12 @@ def test_bad_parameter_names_the_parameter_value_and_range(key, value, message):
 
 
 def test_unreachable_start_point_is_a_config_error():
-    with pytest.raises(ConfigError, match=re.escape("start_x_m, start_y_m, start_z_m = [1.5, 0.5, 0.0]: "
-                                                    "not reachable with task origin [0.1, 0.0, 0.1] m")):
+    with pytest.raises(
+        ConfigError,
+        match=re.escape(
+            "start_x_m, start_y_m, start_z_m = [1.5, 0.5, 0.0]: not reachable with task origin [0.1, 0.0, 0.1] m"
+        ),
+    ):
         DartSawyer("robot", start_x_m=1.5)
 
 
@@ -391,8 +430,10 @@ def test_step_that_is_not_a_multiple_of_the_control_period_is_refused():
     r.do_step(0.0, 0.01)  # ten control periods
     with pytest.raises(ComponentError) as info:
         r.do_step(0.01, 0.0025)
-    assert str(info.value) == ("component 'robot' at t = 0.01 s: communication step h = 0.0025 s is not a "
-                               "positive multiple of control_period_s = 0.001 s")
+    assert str(info.value) == (
+        "component 'robot' at t = 0.01 s: communication step h = 0.0025 s is not a "
+        "positive multiple of control_period_s = 0.001 s"
+    )
 
 
 # -- the optimised law against a straightforward implementation --------------------------
@@ -479,11 +520,17 @@ def _schedule(k):
     t = k * H
     force = [0.0, 0.0, 0.0] if 40 <= k < 80 else [15 * math.sin(20 * t), -10 + 30 * t, 4 * math.cos(9 * t)]
     x = 0.02 * math.sin(8 * t) + (0.1 if k >= 150 else 0.0)
-    return {"ref_pos_x_m": x, "ref_pos_y_m": 0.5 + 0.01 * t, "ref_pos_z_m": 0.0,
-            "ref_vel_x_m_per_s": 0.16 * math.cos(8 * t), "ref_vel_y_m_per_s": 0.01,
-            "ref_acc_x_m_per_s2": -1.28 * math.sin(8 * t), "ref_acc_z_m_per_s2": 0.05,
-            **{f"ext_force_{a}_N": v for a, v in zip("xyz", force)},
-            **{f"meas_force_{a}_N": 0.8 * v for a, v in zip("xyz", force)}}
+    return {
+        "ref_pos_x_m": x,
+        "ref_pos_y_m": 0.5 + 0.01 * t,
+        "ref_pos_z_m": 0.0,
+        "ref_vel_x_m_per_s": 0.16 * math.cos(8 * t),
+        "ref_vel_y_m_per_s": 0.01,
+        "ref_acc_x_m_per_s2": -1.28 * math.sin(8 * t),
+        "ref_acc_z_m_per_s2": 0.05,
+        **{f"ext_force_{a}_N": v for a, v in zip("xyz", force)},
+        **{f"meas_force_{a}_N": 0.8 * v for a, v in zip("xyz", force)},
+    }
 
 
 @pytest.mark.parametrize("mode", ["tracking", "compliant"])
@@ -500,8 +547,12 @@ def test_optimised_law_reproduces_a_straightforward_implementation(mode):
         np.testing.assert_allclose([out[name] for name in out_keys], ref.outputs(), rtol=0, atol=1e-9)
         if k in (0, 150):  # the public query too (base-frame reference)
             ref_pos, ref_vel, ref_acc, _, f_meas = _input_vectors(inputs)
-            np.testing.assert_allclose(r.control_torque(ref_pos + r.origin, ref_vel, ref_acc, f_meas),
-                                       ref.torque(ref_pos, ref_vel, ref_acc, f_meas), rtol=0, atol=1e-9)
+            np.testing.assert_allclose(
+                r.control_torque(ref_pos + r.origin, ref_vel, ref_acc, f_meas),
+                ref.torque(ref_pos, ref_vel, ref_acc, f_meas),
+                rtol=0,
+                atol=1e-9,
+            )
         r.do_step(r.t, h)
         for _ in range(n):
             ref.step(inputs)
@@ -516,9 +567,17 @@ def test_optimised_law_reproduces_a_straightforward_implementation(mode):
 def test_gains_are_the_documented_ones_computed_by_hand():
     # anchors the gain formulas the reference implementation above shares with the component:
     # orientation 5 Hz, zeta 1: (w^2, 2 zeta w) = ((10 pi)^2, 20 pi); posture 2 Hz, zeta 0.7: ((4 pi)^2, 5.6 pi)
-    robot = DartSawyer("robot", stiffness_xy_N_per_m=300.0, damping_xy_N_s_per_m=40.0, stiffness_z_N_per_m=4000.0,
-                       damping_z_N_s_per_m=250.0, orientation_natural_freq_Hz=5.0, orientation_damping_ratio=1.0,
-                       posture_natural_freq_Hz=2.0, posture_damping_ratio=0.7)
+    robot = DartSawyer(
+        "robot",
+        stiffness_xy_N_per_m=300.0,
+        damping_xy_N_s_per_m=40.0,
+        stiffness_z_N_per_m=4000.0,
+        damping_z_N_s_per_m=250.0,
+        orientation_natural_freq_Hz=5.0,
+        orientation_damping_ratio=1.0,
+        posture_natural_freq_Hz=2.0,
+        posture_damping_ratio=0.7,
+    )
     assert robot.kp.tolist() == [300.0, 300.0, 4000.0] and robot.kv.tolist() == [40.0, 40.0, 250.0]
     assert robot.ko == pytest.approx((986.9604401089358, 62.83185307179586))
     assert robot.kn == pytest.approx((157.91367041742973, 17.592918860102842))

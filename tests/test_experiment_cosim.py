@@ -1,6 +1,7 @@
 """Issue 3, whole-system tier: the co-simulated experiment (DART Sawyer, human and sensor FMUs)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,10 +12,12 @@ from wpl_mbd.config import models_dir
 SYSTEMS = models_dir() / "systems"
 
 
-def simulate(tmp_path_factory, system: str) -> "Path":
+def simulate(tmp_path_factory, system: str) -> Path:
     out = tmp_path_factory.mktemp(system)
-    assert main(["simulate", str(SYSTEMS / f"{system}.toml"), "--iterations", "2", "--out", str(out),
-                 "--no-progress"]) == 0
+    assert (
+        main(["simulate", str(SYSTEMS / f"{system}.toml"), "--iterations", "2", "--out", str(out), "--no-progress"])
+        == 0
+    )
     return out
 
 

@@ -8,6 +8,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from conftest import build_test_fmu
 from fmpy.validation import validate_fmu
 
 import wpl_mbd.components.fmu as fmu_module
@@ -15,7 +16,6 @@ from wpl_mbd.components.fmu import FmuComponent, describe_fmu, fmu_unit, load_fm
 from wpl_mbd.components.protocol import Component, ComponentDescription, Port
 from wpl_mbd.components.spring_human_reference import spring_force
 from wpl_mbd.errors import ComponentError, ConfigError
-from conftest import build_test_fmu
 from wpl_mbd.fmu_build import ensure_fmu
 
 # ----------------------------------------------------------------------------- a third-party-style FMU
@@ -223,8 +223,7 @@ def test_feedthrough_units_and_starts_come_from_the_model_description(lag_fmu):
     assert not d.feeds_through("u", "y")
     # no unit declared: "" (unspecified, connects to any unit)
     assert [(p.name, p.unit) for p in d.inputs] == [("u", ""), ("u2", "m/s2"), ("hold", "")]
-    assert [(p.name, p.unit, p.start) for p in d.parameters] == [("T", "s", 1.0), ("y0", "", 0.0),
-                                                                  ("t_end", "s", 1e30)]
+    assert [(p.name, p.unit, p.start) for p in d.parameters] == [("T", "s", 1.0), ("y0", "", 0.0), ("t_end", "s", 1e30)]
     assert all(p.start == 0.0 and not p.required for p in d.inputs)
     c = FmuComponent("lag", lag_fmu, required_inputs=["u"])
     assert c.description.input("u").required and not c.description.input("u2").required
@@ -237,7 +236,10 @@ def test_parameter_name_errors_name_the_fmu_and_the_allowed_names(lag_fmu):
     assert str(err.value) == f"{lag_fmu}: TT = 1.0: not a parameter of FMU 'lag'; parameters: T, t_end, y0"
     with pytest.raises(ConfigError) as err:
         FmuComponent("lag", lag_fmu, {"u": 1.0})
-    assert str(err.value) == f"{lag_fmu}: u = 1.0: input of FMU 'lag', not a parameter (give its value under start); parameters: T, t_end, y0"
+    assert (
+        str(err.value)
+        == f"{lag_fmu}: u = 1.0: input of FMU 'lag', not a parameter (give its value under start); parameters: T, t_end, y0"
+    )
     with pytest.raises(ConfigError, match=r"T = 'fast': a number \(Real parameter of FMU 'lag'\)"):
         FmuComponent("lag", lag_fmu, {"T": "fast"})
     with pytest.raises(ConfigError, match=r"target_mode = 0.5: an integer \(Integer parameter of FMU 'spring_human'\)"):
@@ -248,12 +250,17 @@ def test_failed_fmi_call_raises_naming_function_status_instance_and_log(lag_fmu)
     c = FmuComponent("lag", lag_fmu, {"T": -1.0})
     with pytest.raises(ComponentError) as err:
         c.initialize(0.0)
-    assert str(err.value) == ("component 'lag' at t = 0 s: fmi2ExitInitializationMode returned fmi2Error "
-                              "(instance 'lag'); FMU log: T = -1 must be > 0")
+    assert str(err.value) == (
+        "component 'lag' at t = 0 s: fmi2ExitInitializationMode returned fmi2Error "
+        "(instance 'lag'); FMU log: T = -1 must be > 0"
+    )
     c.terminate()
     h = FmuComponent("human", "msd_human", {"hand_mass_kg": -1.0}, instance_name="arm")
-    with pytest.raises(ComponentError, match=r"fmi2ExitInitializationMode returned fmi2Error \(instance 'arm'\); "
-                                             r"FMU log: hand_mass_kg = -1 must be > 0"):
+    with pytest.raises(
+        ComponentError,
+        match=r"fmi2ExitInitializationMode returned fmi2Error \(instance 'arm'\); "
+        r"FMU log: hand_mass_kg = -1 must be > 0",
+    ):
         h.initialize(0.0)
     h.terminate()
 
@@ -261,8 +268,11 @@ def test_failed_fmi_call_raises_naming_function_status_instance_and_log(lag_fmu)
 def test_unknown_input_is_an_error(lag_fmu):
     c = FmuComponent("lag", lag_fmu)
     c.initialize(0.0)
-    with pytest.raises(ComponentError, match=r"component 'lag' at t = 0 s: set_inputs: 'nope' is not an input "
-                                             r"of FMU 'lag'; inputs: u, u2, hold"):
+    with pytest.raises(
+        ComponentError,
+        match=r"component 'lag' at t = 0 s: set_inputs: 'nope' is not an input "
+        r"of FMU 'lag'; inputs: u, u2, hold",
+    ):
         c.set_inputs({"nope": 1.0})
     c.terminate()
 
@@ -310,19 +320,34 @@ def test_source_only_fmu_is_compiled_on_load(private_cache, tmp_path):
 
 def test_fmu_component_spring_human_equals_the_twin():
     rng = np.random.default_rng(7)
-    exp_path = dict(path_amplitude_m=0.18, path_omega_rad_per_m=math.pi / 0.28, path_phase_rad=0.0,
-                    path_offset_m=0.5, path_x_start_m=0.0, path_x_end_m=0.56, plane_z_m=0.0)
-    for params in ({}, {"target_mode": 1}, {**exp_path, "target_mode": 1, "stiffness_N_per_m": 40.0},
-                   {**exp_path, "target_mode": 0}):
+    exp_path = dict(
+        path_amplitude_m=0.18,
+        path_omega_rad_per_m=math.pi / 0.28,
+        path_phase_rad=0.0,
+        path_offset_m=0.5,
+        path_x_start_m=0.0,
+        path_x_end_m=0.56,
+        plane_z_m=0.0,
+    )
+    for params in (
+        {},
+        {"target_mode": 1},
+        {**exp_path, "target_mode": 1, "stiffness_N_per_m": 40.0},
+        {**exp_path, "target_mode": 0},
+    ):
         c = FmuComponent("human", "spring_human", params)
         c.initialize(0.0)
-        lo, hi = (np.array([-0.9, 0.1, -0.1]), np.array([0.1, 0.8, 0.1])) if "path_x_start_m" not in params else \
-            (np.array([-0.2, 0.2, -0.1]), np.array([0.8, 0.8, 0.1]))
+        lo, hi = (
+            (np.array([-0.9, 0.1, -0.1]), np.array([0.1, 0.8, 0.1]))
+            if "path_x_start_m" not in params
+            else (np.array([-0.2, 0.2, -0.1]), np.array([0.8, 0.8, 0.1]))
+        )
         for i, x in enumerate(rng.uniform(lo, hi, size=(200, 3))):
             c.set_inputs(dict(zip(("pos_x_m", "pos_y_m", "pos_z_m"), x)))
             out = c.get_outputs()
             assert [out["force_x_N"], out["force_y_N"], out["force_z_N"]] == pytest.approx(
-                spring_force(x, params), abs=1e-9)
+                spring_force(x, params), abs=1e-9
+            )
             c.do_step(i * 1e-3, 1e-3)
         c.terminate()
 
@@ -336,8 +361,9 @@ def test_descriptions_of_the_wpl_fmus():
     params = {p.name: (p.unit, p.start) for p in spring.parameters}
     assert params["stiffness_N_per_m"] == ("N/m", 10.0) and params["target_mode"] == ("", 0)  # an Integer: no unit
     msd = describe_fmu(ensure_fmu("msd_human"))
-    assert msd.feedthrough == {(f"{q}_{a}_{u}", f"force_{a}_N") for a in "xyz" for q, u in (("pos", "m"),
-                                                                                            ("vel", "m_per_s"))}
+    assert msd.feedthrough == {
+        (f"{q}_{a}_{u}", f"force_{a}_N") for a in "xyz" for q, u in (("pos", "m"), ("vel", "m_per_s"))
+    }
     assert msd.input("learning").start == 1.0 and msd.input("vel_x_m_per_s").unit == "m/s"
     assert {p.name: p.unit for p in msd.parameters}["damping_N_s_per_m"] == "N.s/m"
     # the contact force uses the current robot inputs (only the perceived robot is delayed)
@@ -372,7 +398,9 @@ def test_initialize_again_resets_and_instances_are_independent():
 
 def test_inputs_set_before_initialize_are_the_initial_inputs():
     c = FmuComponent("sensor", "ft_sensor", {"noise_sigma_N": 0.0, "bias_x_N": 0.25})
-    with pytest.raises(ComponentError, match=r"component 'sensor': get_outputs before initialize \(or after terminate\)"):
+    with pytest.raises(
+        ComponentError, match=r"component 'sensor': get_outputs before initialize \(or after terminate\)"
+    ):
         c.get_outputs()
     c.set_inputs({"force_x_N": 7.0, "force_y_N": -1.5})
     c.initialize(0.0)  # the sample at t0 is taken in initialisation mode from these inputs
@@ -390,13 +418,21 @@ def test_ft_sensor_takes_its_first_sample_from_the_connected_inputs_at_t0_like_f
         return 3.0 + k // 7, 1.0, -2.0 + 0.5 * (k // 5)
 
     class Force(Component):
-        description = ComponentDescription("force", (), tuple(Port(f"force_{a}_N", "N") for a in "xyz"),
-                                           feedthrough=frozenset())
+        description = ComponentDescription(
+            "force", (), tuple(Port(f"force_{a}_N", "N") for a in "xyz"), feedthrough=frozenset()
+        )
 
-        def initialize(self, t0): self.k = 0
-        def set_inputs(self, values): pass
-        def get_outputs(self): return dict(zip((f"force_{a}_N" for a in "xyz"), force(self.k)))
-        def do_step(self, t, h): self.k += 1
+        def initialize(self, t0):
+            self.k = 0
+
+        def set_inputs(self, values):
+            pass
+
+        def get_outputs(self):
+            return dict(zip((f"force_{a}_N" for a in "xyz"), force(self.k)))
+
+        def do_step(self, t, h):
+            self.k += 1
 
     params = {"noise_sigma_N": 0.0, "delay_s": 0.0, "quantum_N": 0.0}
     sensor = FmuComponent("sensor", "ft_sensor", params)
@@ -411,11 +447,14 @@ def test_ft_sensor_takes_its_first_sample_from_the_connected_inputs_at_t0_like_f
     for a, u0 in zip("xyz", force(0)):
         assert ours[f"sensor.measured_force_{a}_N"][:10].tolist() == [u0] * 10
     h, n = 0.001, 41
-    signals = np.array([(k * h, *force(k)) for k in range(n)],
-                       dtype=[("time", float), ("force_x_N", float), ("force_y_N", float), ("force_z_N", float)])
+    signals = np.array(
+        [(k * h, *force(k)) for k in range(n)],
+        dtype=[("time", float), ("force_x_N", float), ("force_y_N", float), ("force_z_N", float)],
+    )
     names = [f"measured_force_{a}_N" for a in "xyz"]
-    theirs = simulate_fmu(str(sensor.info.path), stop_time=40 * h, output_interval=h, input=signals,
-                          start_values=params, output=names)
+    theirs = simulate_fmu(
+        str(sensor.info.path), stop_time=40 * h, output_interval=h, input=signals, start_values=params, output=names
+    )
     assert len(theirs) == len(ours) == n
     for name in names:  # no feedthrough: row for row
         np.testing.assert_array_equal(theirs[name], ours[f"sensor.{name}"], err_msg=name)
@@ -430,13 +469,21 @@ def test_an_fmu_variable_without_a_unit_connects_to_any_unit_but_declared_units_
     from wpl_mbd.errors import ConnectionError_
 
     class Force(Component):
-        description = ComponentDescription("force", (), (Port("f_N", "N"), Port("a_m_per_s2", "m/s2")),
-                                           feedthrough=frozenset())
+        description = ComponentDescription(
+            "force", (), (Port("f_N", "N"), Port("a_m_per_s2", "m/s2")), feedthrough=frozenset()
+        )
 
-        def initialize(self, t0): pass
-        def set_inputs(self, values): pass
-        def get_outputs(self): return {"f_N": 1.0, "a_m_per_s2": 2.0}
-        def do_step(self, t, h): pass
+        def initialize(self, t0):
+            pass
+
+        def set_inputs(self, values):
+            pass
+
+        def get_outputs(self):
+            return {"f_N": 1.0, "a_m_per_s2": 2.0}
+
+        def do_step(self, t, h):
+            pass
 
     # lag.u declares no unit (FMI 2.0: unspecified): a force may feed it
     System([Force("src"), FmuComponent("lag", lag_fmu)], [Connection("src.f_N", "lag.u")])

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from fault_fmus import build_fault_fmu, system_file
-from wpl_mbd.build import load_system
+
+from wpl_mbd.assembly import load_system
 from wpl_mbd.cli import main
 from wpl_mbd.errors import ConfigError
 from wpl_mbd.runs import read_timeseries
@@ -41,10 +41,15 @@ def _expected_y(n: int, h: float) -> np.ndarray:
     return y
 
 
-@pytest.mark.parametrize("fault, what", [("segv", "the FMU's process was killed by signal SIGSEGV"),
-                                         ("abort", "the FMU's process was killed by signal SIGABRT"),
-                                         ("exit", "the FMU's process exited with status 3"),
-                                         ("hang", "did not return within step_timeout_s = 0.5 s; its process was killed")])
+@pytest.mark.parametrize(
+    "fault, what",
+    [
+        ("segv", "the FMU's process was killed by signal SIGSEGV"),
+        ("abort", "the FMU's process was killed by signal SIGABRT"),
+        ("exit", "the FMU's process exited with status 3"),
+        ("hang", "did not return within step_timeout_s = 0.5 s; its process was killed"),
+    ],
+)
 def test_an_isolated_fmu_fault_is_a_component_error_with_a_complete_record(fault_dir, tmp_path, capsys, fault, what):
     path = system_file(tmp_path, fault_dir / f"fault_{fault}.fmu", 0.5, H, 1.0, isolate=True, step_timeout_s=0.5)
     out = tmp_path / "out"
@@ -67,8 +72,11 @@ def test_an_isolated_fmu_gives_the_same_record_as_in_process(tmp_path):
     plain = tmp_path / "plain.toml"
     plain.write_text(text)
     isolated = tmp_path / "isolated.toml"
-    isolated.write_text(text.replace('model = "msd_human"', 'model = "msd_human"\nisolate = true')
-                        .replace('model = "ft_sensor"', 'model = "ft_sensor"\nisolate = true\nstep_timeout_s = 30.0'))
+    isolated.write_text(
+        text.replace('model = "msd_human"', 'model = "msd_human"\nisolate = true').replace(
+            'model = "ft_sensor"', 'model = "ft_sensor"\nisolate = true\nstep_timeout_s = 30.0'
+        )
+    )
     a, b = load_system(plain).run(), load_system(isolated).run()
     assert a.error is None and b.error is None and len(a.recorder) == 201
     assert type(load_system(isolated).system.components["human"]).__name__ == "IsolatedFmu"
@@ -76,13 +84,19 @@ def test_an_isolated_fmu_gives_the_same_record_as_in_process(tmp_path):
 
 
 @pytest.mark.parametrize("fault, code", [("segv", -signal.SIGSEGV), ("exit", 3)])
-def test_without_isolation_a_crash_kills_the_run_but_the_folder_keeps_every_sample_before_it(fault_dir, tmp_path,
-                                                                                            fault, code):
+def test_without_isolation_a_crash_kills_the_run_but_the_folder_keeps_every_sample_before_it(
+    fault_dir, tmp_path, fault, code
+):
     h, fail = 0.001, 6.0
     path = system_file(tmp_path, fault_dir / f"fault_{fault}.fmu", fail, h, 10.0)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "simulate", str(path), "--out", str(out)],
-                          env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "wpl_mbd.cli", "simulate", str(path), "--out", str(out)],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == code
     assert json.loads((out / "run.json").read_text())["status"] == "running"
     before = int(round(fail / h)) + 1  # rows recorded before the crash: t = 0, h, ..., 6 s
@@ -100,8 +114,12 @@ def test_without_isolation_sigterm_still_stops_a_run_stuck_in_a_hanging_fmu(faul
     h, fail = 0.001, 5.0
     path = system_file(tmp_path, fault_dir / "fault_hang.fmu", fail, h, 10.0)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "wpl_mbd.cli", "simulate", str(path), "--out", str(out)],
-                            env={**os.environ, "PYTHONPATH": str(ROOT)}, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wpl_mbd.cli", "simulate", str(path), "--out", str(out)],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     for line in proc.stderr:  # the FMU says when it starts to hang
         if "fault_hang: hanging" in line:
             break
@@ -120,8 +138,12 @@ def test_without_isolation_sigterm_still_stops_a_run_stuck_in_a_hanging_fmu(faul
 def test_ctrl_c_stops_a_run_whose_isolated_fmu_hangs_without_a_timeout(fault_dir, tmp_path):
     path = system_file(tmp_path, fault_dir / "fault_hang.fmu", 0.5, H, 1.0, isolate=True)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "wpl_mbd.cli", "simulate", str(path), "--out", str(out)],
-                            env={**os.environ, "PYTHONPATH": str(ROOT)}, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wpl_mbd.cli", "simulate", str(path), "--out", str(out)],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     for line in proc.stderr:  # the child says when it starts to hang
         if "fault_hang: hanging" in line:
             break

@@ -13,18 +13,39 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-
 from fmu_harness import Slave, run, run_host
+
 from wpl_mbd.errors import BuildError
-from wpl_mbd.fmu_build import (CompilerWarning, build_fmus, compile_shared_library, ensure_fmu,
-                               fmi_include_dir, model_names)
+from wpl_mbd.fmu_build import (
+    CompilerWarning,
+    build_fmus,
+    compile_shared_library,
+    ensure_fmu,
+    fmi_include_dir,
+    model_names,
+)
 
 NAMES = model_names()
-PAPER_PATH = dict(path_amplitude_m=0.2, path_omega_rad_per_m=10 * math.pi / 3, path_phase_rad=4 * math.pi / 3,
-                  path_offset_m=0.44, path_x_start_m=-0.7, path_x_end_m=-0.1, plane_z_m=0.0)
-EXPERIMENT_PATH = dict(path_amplitude_m=0.18, path_omega_rad_per_m=math.pi / 0.28, path_phase_rad=0.0,
-                       path_offset_m=0.5, path_x_start_m=0.0, path_x_end_m=0.56, plane_z_m=0.0)
+PAPER_PATH = dict(
+    path_amplitude_m=0.2,
+    path_omega_rad_per_m=10 * math.pi / 3,
+    path_phase_rad=4 * math.pi / 3,
+    path_offset_m=0.44,
+    path_x_start_m=-0.7,
+    path_x_end_m=-0.1,
+    plane_z_m=0.0,
+)
+EXPERIMENT_PATH = dict(
+    path_amplitude_m=0.18,
+    path_omega_rad_per_m=math.pi / 0.28,
+    path_phase_rad=0.0,
+    path_offset_m=0.5,
+    path_x_start_m=0.0,
+    path_x_end_m=0.56,
+    plane_z_m=0.0,
+)
 M64 = 2**64 - 1
 
 
@@ -115,8 +136,9 @@ def test_fmpy_recompiles_the_source_fmu(fmus, tmp_path):
     except subprocess.CalledProcessError as e:
         pytest.skip(f"fmpy's cmake build does not run here: {e}")
     assert (unzip / "binaries" / "linux64" / "spring_human.so").is_file()
-    pos = np.array([(0.0, -0.5, 0.3, 0.05)], dtype=[("time", float), ("pos_x_m", float), ("pos_y_m", float),
-                                                    ("pos_z_m", float)])
+    pos = np.array(
+        [(0.0, -0.5, 0.3, 0.05)], dtype=[("time", float), ("pos_x_m", float), ("pos_y_m", float), ("pos_z_m", float)]
+    )
     out = simulate_fmu(str(unzip), stop_time=0.1, output_interval=0.05, input=pos, output=["force_y_N"])
     assert out["force_y_N"][-1] == pytest.approx(10 * (y_d(-0.5, PAPER_PATH) - 0.3), abs=1e-12)
 
@@ -132,8 +154,14 @@ def test_spring_same_x_against_eq4_with_simulate_fmu(fmus):
         rows += [(float(i), *p), (i + 1.0, *p)]
     table = np.array(rows, dtype=[("time", float), ("pos_x_m", float), ("pos_y_m", float), ("pos_z_m", float)])
     for params, path in (({}, PAPER_PATH), ({"stiffness_N_per_m": 35.0, **EXPERIMENT_PATH}, EXPERIMENT_PATH)):
-        out = simulate_fmu(str(fmus["spring_human"]), stop_time=3.0, output_interval=0.1, input=table,
-                           start_values=params, output=["force_x_N", "force_y_N", "force_z_N"])
+        out = simulate_fmu(
+            str(fmus["spring_human"]),
+            stop_time=3.0,
+            output_interval=0.1,
+            input=table,
+            start_values=params,
+            output=["force_x_N", "force_y_N", "force_z_N"],
+        )
         k = params.get("stiffness_N_per_m", 10.0)
         for i, (x, y, z) in enumerate(points):
             row = out[np.argmin(abs(out["time"] - (i + 0.5)))]
@@ -154,8 +182,14 @@ def test_spring_nearest_mode_is_normal_to_the_path(fmus):
         slope = p["path_amplitude_m"] * p["path_omega_rad_per_m"] * math.cos(p["path_omega_rad_per_m"] * s0)
         normal = np.array([-slope, 1.0]) / math.hypot(slope, 1.0)
         x, y = np.array([s0, y_d(s0, p)]) + d * normal
-        out = run(str(fmus["spring_human"]), {**p, "target_mode": 1},
-                  lambda t: {"pos_x_m": x, "pos_y_m": y, "pos_z_m": 0.0}, names, 1, 1e-3)[-1]
+        out = run(
+            str(fmus["spring_human"]),
+            {**p, "target_mode": 1},
+            lambda t, x=x, y=y: {"pos_x_m": x, "pos_y_m": y, "pos_z_m": 0.0},
+            names,
+            1,
+            1e-3,
+        )[-1]
         assert out[3] == pytest.approx(s0, abs=1e-7)
         assert out[:2] == pytest.approx(-k * d * normal, abs=1e-7)
         assert out[2] == 0.0
@@ -166,8 +200,10 @@ def test_spring_fmu_equals_python_twin_on_random_points(fmus):
 
     rng = np.random.default_rng(4)
     names = ["force_x_N", "force_y_N", "force_z_N"]
-    for path, lo, hi in ((PAPER_PATH, (-0.9, 0.1, -0.1), (0.1, 0.8, 0.1)),
-                         (EXPERIMENT_PATH, (-0.2, 0.2, -0.1), (0.8, 0.8, 0.1))):
+    for path, lo, hi in (
+        (PAPER_PATH, (-0.9, 0.1, -0.1), (0.1, 0.8, 0.1)),
+        (EXPERIMENT_PATH, (-0.2, 0.2, -0.1), (0.8, 0.8, 0.1)),
+    ):
         for mode in (0, 1):
             params = {**path, "stiffness_N_per_m": 12.5, "target_mode": mode}
             pts = rng.uniform(lo, hi, size=(150, 3))
@@ -182,23 +218,43 @@ def test_spring_fmu_equals_python_twin_on_random_points(fmus):
 
 # ----------------------------------------------------------------------------- msd_human
 
-MSD_NAMES = ["force_x_N", "force_y_N", "force_z_N", "voluntary_x_m", "voluntary_y_m", "hand_x_m",
-             "iteration_period_s", "iteration_start_s"]
+MSD_NAMES = [
+    "force_x_N",
+    "force_y_N",
+    "force_z_N",
+    "voluntary_x_m",
+    "voluntary_y_m",
+    "hand_x_m",
+    "iteration_period_s",
+    "iteration_start_s",
+]
 
 
 def held_robot(x, y, z):
-    return np.array([(0.0, x, y, z)], dtype=[("time", float), ("pos_x_m", float), ("pos_y_m", float),
-                                             ("pos_z_m", float)])
+    return np.array(
+        [(0.0, x, y, z)], dtype=[("time", float), ("pos_x_m", float), ("pos_y_m", float), ("pos_z_m", float)]
+    )
 
 
 def test_msd_static_equilibrium_is_the_series_spring(fmus):
     """Voluntary motion finished, robot held: F = K K_c / (K + K_c) (X_v - X) on every axis."""
     p = EXPERIMENT_PATH
-    params = {**p, "period_s": 0.4, "period_spread": 0.0, "stiffness_N_per_m": 250.0,
-              "contact_stiffness_N_per_m": 1800.0}
+    params = {
+        **p,
+        "period_s": 0.4,
+        "period_spread": 0.0,
+        "stiffness_N_per_m": 250.0,
+        "contact_stiffness_N_per_m": 1800.0,
+    }
     X = (0.31, 0.43, 0.02)
-    out = simulate_fmu(str(fmus["msd_human"]), stop_time=3.0, output_interval=1e-3, input=held_robot(*X),
-                       start_values=params, output=MSD_NAMES)
+    out = simulate_fmu(
+        str(fmus["msd_human"]),
+        stop_time=3.0,
+        output_interval=1e-3,
+        input=held_robot(*X),
+        start_values=params,
+        output=MSD_NAMES,
+    )
     k_series = 250.0 * 1800.0 / (250.0 + 1800.0)
     xv = (p["path_x_end_m"], y_d(p["path_x_end_m"], p), p["plane_z_m"])
     for axis, name in enumerate(["force_x_N", "force_y_N", "force_z_N"]):
@@ -208,8 +264,14 @@ def test_msd_static_equilibrium_is_the_series_spring(fmus):
 
 def test_msd_voluntary_point_is_minimum_jerk_along_the_path(fmus):
     p = PAPER_PATH
-    out = simulate_fmu(str(fmus["msd_human"]), stop_time=2.5, output_interval=1e-2, input=held_robot(-0.7, 0.44, 0),
-                       start_values={"period_s": 2.0, "period_spread": 0.0}, output=MSD_NAMES)
+    out = simulate_fmu(
+        str(fmus["msd_human"]),
+        stop_time=2.5,
+        output_interval=1e-2,
+        input=held_robot(-0.7, 0.44, 0),
+        start_values={"period_s": 2.0, "period_spread": 0.0},
+        output=MSD_NAMES,
+    )
     x0, x1 = p["path_x_start_m"], p["path_x_end_m"]
     mid = out[np.argmin(abs(out["time"] - 1.0))]
     assert mid["voluntary_x_m"] == pytest.approx((x0 + x1) / 2, abs=1e-12)
@@ -229,8 +291,9 @@ def test_msd_iterations_restart_with_seeded_periods_and_let_go(fmus):
         learning = 0.0 if 2.5 - 1e-9 <= t < 3.0 - 1e-9 else 1.0
         return {"pos_x_m": -0.6, "pos_y_m": 0.45, "pos_z_m": 0.0, "iteration": k, "learning": learning}
 
-    out = run(str(fmus["msd_human"]), {"seed": seed, "period_s": period, "period_spread": spread},
-              inputs, names, 3500, 1e-3)
+    out = run(
+        str(fmus["msd_human"]), {"seed": seed, "period_s": period, "period_spread": spread}, inputs, names, 3500, 1e-3
+    )
     periods = [period * (1 + spread * (2 * uniform(seed, k) - 1)) for k in range(3)]
     assert len(set(periods)) == 3 and all(period * 0.7 <= T <= period * 1.3 for T in periods)
     col = {n: out[:, i] for i, n in enumerate(names)}
@@ -254,8 +317,14 @@ def test_delayed_human_in_time_mode_is_the_undelayed_one(fmus, d):
 
     def robot(t):
         t = max(t, 0.0)
-        return {"pos_x_m": -0.7 + 0.1 * t, "pos_y_m": 0.44 + 0.03 * math.sin(3 * t), "pos_z_m": 0.01 * t,
-                "vel_x_m_per_s": 0.1, "vel_y_m_per_s": 0.09 * math.cos(3 * t), "vel_z_m_per_s": 0.01}
+        return {
+            "pos_x_m": -0.7 + 0.1 * t,
+            "pos_y_m": 0.44 + 0.03 * math.sin(3 * t),
+            "pos_z_m": 0.01 * t,
+            "vel_x_m_per_s": 0.1,
+            "vel_y_m_per_s": 0.09 * math.cos(3 * t),
+            "vel_z_m_per_s": 0.01,
+        }
 
     params = {"period_s": 1.0, "period_spread": 0.0}
     names = ["force_x_N", "force_y_N", "force_z_N", "voluntary_x_m", "voluntary_y_m", "hand_x_m", "hand_y_m"]
@@ -276,12 +345,20 @@ def test_sensor_noise_free_is_the_quantized_held_delayed_input(fmus):
     slopes, offsets = (7.313731, -3.117117, 0.777719), (1.234567, 0.432109, -2.222357)
     tt = np.array([0.0, 0.5])
     cols = {f"force_{a}_N": offsets[i] + slopes[i] * tt for i, a in enumerate("xyz")}
-    table = np.array(list(zip(tt, *cols.values())),
-                     dtype=[("time", float)] + [(n, float) for n in cols])
-    params = {"noise_sigma_N": 0.0, "delay_s": delay, "quantum_N": q, "drift_N_per_s": drift,
-              "bias_x_N": bias[0], "bias_y_N": bias[1], "bias_z_N": bias[2], "sample_rate_Hz": rate}
-    out = simulate_fmu(str(fmus["ft_sensor"]), stop_time=0.5, output_interval=1e-3, input=table,
-                       start_values=params, output=SENSOR_OUT)
+    table = np.array(list(zip(tt, *cols.values())), dtype=[("time", float)] + [(n, float) for n in cols])
+    params = {
+        "noise_sigma_N": 0.0,
+        "delay_s": delay,
+        "quantum_N": q,
+        "drift_N_per_s": drift,
+        "bias_x_N": bias[0],
+        "bias_y_N": bias[1],
+        "bias_z_N": bias[2],
+        "sample_rate_Hz": rate,
+    }
+    out = simulate_fmu(
+        str(fmus["ft_sensor"]), stop_time=0.5, output_interval=1e-3, input=table, start_values=params, output=SENSOR_OUT
+    )
     checked = 0
     for row in out:
         k = math.floor(row["time"] * rate + 1e-9)
@@ -297,9 +374,14 @@ def test_sensor_noise_free_is_the_quantized_held_delayed_input(fmus):
 
 
 def test_sensor_saturates_and_quantizes(fmus):
-    out = run(str(fmus["ft_sensor"]), {"noise_sigma_N": 0.05},
-              lambda t: {"force_x_N": 450.0, "force_y_N": -1000.0, "force_z_N": 12.0 + 3 * t},
-              SENSOR_OUT, 500, 1e-3)
+    out = run(
+        str(fmus["ft_sensor"]),
+        {"noise_sigma_N": 0.05},
+        lambda t: {"force_x_N": 450.0, "force_y_N": -1000.0, "force_z_N": 12.0 + 3 * t},
+        SENSOR_OUT,
+        500,
+        1e-3,
+    )
     assert np.all(out[20:, 0] == 300.0) and np.all(out[20:, 1] == -300.0)
     z = out[:, 2] / 0.01
     assert np.abs(z - np.round(z)).max() < 1e-6
@@ -308,8 +390,14 @@ def test_sensor_saturates_and_quantizes(fmus):
 
 def noise_samples(fmus, seed, n=20000, sigma=0.1, quantum=0.0):
     """n samples (one per 10 ms step) of a constant 5 N on every axis."""
-    return run(str(fmus["ft_sensor"]), {"seed": seed, "noise_sigma_N": sigma, "quantum_N": quantum},
-               lambda t: {"force_x_N": 5.0, "force_y_N": 5.0, "force_z_N": 5.0}, SENSOR_OUT[:3], n, 0.01)[1:]
+    return run(
+        str(fmus["ft_sensor"]),
+        {"seed": seed, "noise_sigma_N": sigma, "quantum_N": quantum},
+        lambda t: {"force_x_N": 5.0, "force_y_N": 5.0, "force_z_N": 5.0},
+        SENSOR_OUT[:3],
+        n,
+        0.01,
+    )[1:]
 
 
 def test_sensor_noise_statistics_and_seed(fmus):
@@ -342,19 +430,41 @@ def test_sensor_has_no_direct_feedthrough(fmus):
 
 # ----------------------------------------------------------------------------- C host, no Python
 
+
 def test_c_host_runs_spring_and_sensor_without_python(fmus, host):
     x, y, z = -0.52, 0.3, 0.05
-    rows = run_host(host, fmus["spring_human"], [("u", "pos_x_m", x), ("u", "pos_y_m", y), ("u", "pos_z_m", z),
-                                                 ("p", "stiffness_N_per_m", 20.0), ("y", "force_x_N", None),
-                                                 ("y", "force_y_N", None), ("y", "force_z_N", None)])
+    rows = run_host(
+        host,
+        fmus["spring_human"],
+        [
+            ("u", "pos_x_m", x),
+            ("u", "pos_y_m", y),
+            ("u", "pos_z_m", z),
+            ("p", "stiffness_N_per_m", 20.0),
+            ("y", "force_x_N", None),
+            ("y", "force_y_N", None),
+            ("y", "force_z_N", None),
+        ],
+    )
     assert rows.shape == (100, 4)
-    np.testing.assert_allclose(rows[:, 1:], np.tile([0.0, 20 * (y_d(x, PAPER_PATH) - y), -20 * z], (100, 1)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        rows[:, 1:], np.tile([0.0, 20 * (y_d(x, PAPER_PATH) - y), -20 * z], (100, 1)), atol=1e-12
+    )
     np.testing.assert_allclose(rows[:, 0], np.arange(1, 101) * 1e-3, atol=1e-15)
-    rows = run_host(host, fmus["ft_sensor"], [("u", "force_x_N", 12.3456), ("u", "force_y_N", -3.2109),
-                                              ("u", "force_z_N", 400.0), ("p", "noise_sigma_N", 0.0),
-                                              ("p", "bias_x_N", 0.5), ("y", "measured_force_x_N", None),
-                                              ("y", "measured_force_y_N", None), ("y", "measured_force_z_N", None)])
+    rows = run_host(
+        host,
+        fmus["ft_sensor"],
+        [
+            ("u", "force_x_N", 12.3456),
+            ("u", "force_y_N", -3.2109),
+            ("u", "force_z_N", 400.0),
+            ("p", "noise_sigma_N", 0.0),
+            ("p", "bias_x_N", 0.5),
+            ("y", "measured_force_x_N", None),
+            ("y", "measured_force_y_N", None),
+            ("y", "measured_force_z_N", None),
+        ],
+    )
     np.testing.assert_allclose(rows[:, 1:], np.tile([12.85, -3.21, 300.0], (100, 1)), atol=1e-12)
 
 
@@ -400,13 +510,28 @@ def test_generated_c_tables_agree_with_the_model_description(fmus, name, tmp_pat
         zf.extractall(tmp_path)
     src = tmp_path / "sources"
     (tmp_path / "tables.c").write_text(TABLES_C)
-    subprocess.run([cc, "-Wall", "-Werror", f"-I{src}", "-o", str(tmp_path / "tables"), str(tmp_path / "tables.c"),
-                    str(src / "fmu_variables.c"), "-lm"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            cc,
+            "-Wall",
+            "-Werror",
+            f"-I{src}",
+            "-o",
+            str(tmp_path / "tables"),
+            str(tmp_path / "tables.c"),
+            str(src / "fmu_variables.c"),
+            "-lm",
+        ],
+        check=True,
+        capture_output=True,
+    )
     lines = subprocess.run([str(tmp_path / "tables")], capture_output=True, text=True, check=True).stdout.splitlines()
     md = read_model_description(str(fmus[name]), validate=True)
     assert lines[0] == f"id {md.coSimulation.modelIdentifier}" and lines[1] == f"guid {md.guid}"
-    expected = sorted((v.type, v.valueReference, CAUSALITY_CODE[v.causality], v.name,
-                       float(v.start) if v.start is not None else 0.0) for v in md.modelVariables)
+    expected = sorted(
+        (v.type, v.valueReference, CAUSALITY_CODE[v.causality], v.name, float(v.start) if v.start is not None else 0.0)
+        for v in md.modelVariables
+    )
     got = sorted((t, int(vr), c, n, float(s)) for t, vr, c, n, s in (line.split() for line in lines[2:]))
     assert got == expected
     for type_ in ("Real", "Integer"):  # value references are 0..n-1 per type, no gaps
@@ -422,7 +547,9 @@ def test_outputs_change_only_with_declared_dependencies(fmus, name):
     inputs = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
     outputs = [v.variable.name for v in md.outputs]
     declared = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in md.outputs}
-    s = Slave(str(fmus[name]), {"progression_mode": 1} if "progression_mode" in {v.name for v in md.modelVariables} else {})
+    s = Slave(
+        str(fmus[name]), {"progression_mode": 1} if "progression_mode" in {v.name for v in md.modelVariables} else {}
+    )
     base = {v.name: 0.1 * (i + 1) for i, v in enumerate(inputs)}
     if "learning" in base:
         base["learning"] = 1.0
@@ -467,10 +594,13 @@ def test_results_are_bit_identical_to_the_hand_written_fmus(fmus):
         assert np.array_equal(runs[case].view(np.uint64), reference[case].view(np.uint64)), case
 
 
-@pytest.mark.parametrize("name, value, message", [
-    ("stiffness_N_per_m", -1.0, "stiffness_N_per_m = -1 is outside its declared range [0.0, inf]"),
-    ("target_mode", 2, "target_mode = 2 is outside its declared range [0, 1]"),
-])
+@pytest.mark.parametrize(
+    "name, value, message",
+    [
+        ("stiffness_N_per_m", -1.0, "stiffness_N_per_m = -1 is outside its declared range [0.0, inf]"),
+        ("target_mode", 2, "target_mode = 2 is outside its declared range [0, 1]"),
+    ],
+)
 def test_declared_ranges_are_checked_by_the_fmu(fmus, name, value, message):
     from wpl_mbd.components.fmu import FmuComponent
     from wpl_mbd.errors import ComponentError
@@ -487,22 +617,24 @@ def _model_dir(tmp_path, toml: str, c_body: str = ""):
     d.mkdir()
     (d / "model.toml").write_text(toml)
     (d / "config.h").write_text("typedef struct { int unused; } ModelData;\n")
-    (d / "tiny.c").write_text('#include "wpl_util.h"\n'
-                              "void model_defaults(Instance *c) { (void)c; }\n"
-                              "fmi2Status model_initialize(Instance *c) { (void)c; return fmi2OK; }\n"
-                              "void model_outputs(Instance *c) { c->r[VR_Y] = c->r[VR_GAIN] * c->r[VR_U]; }\n"
-                              "fmi2Status model_do_step(Instance *c, double t, double h) { (void)c; (void)t; (void)h; return fmi2OK; }\n"
-                              "void model_free(Instance *c) { (void)c; }\n" + c_body)
+    (d / "tiny.c").write_text(
+        '#include "wpl_util.h"\n'
+        "void model_defaults(Instance *c) { (void)c; }\n"
+        "fmi2Status model_initialize(Instance *c) { (void)c; return fmi2OK; }\n"
+        "void model_outputs(Instance *c) { c->r[VR_Y] = c->r[VR_GAIN] * c->r[VR_U]; }\n"
+        "fmi2Status model_do_step(Instance *c, double t, double h) { (void)c; (void)t; (void)h; return fmi2OK; }\n"
+        "void model_free(Instance *c) { (void)c; }\n" + c_body
+    )
     return d
 
 
-TINY = '''description = "y = gain u"
+TINY = """description = "y = gain u"
 sources = ["tiny.c"]
 [variables]
 u = {causality = "input", unit = "1", start = 0.5, description = "input"}
 y = {causality = "output", unit = "1", depends = ["u"], description = "output"}
 gain = {causality = "parameter", unit = "1", start = 3.0, min = -10.0, max = 10.0, description = "gain"}
-'''
+"""
 
 
 def test_a_model_without_integer_variables_builds_warning_free(tmp_path):
@@ -513,12 +645,15 @@ def test_a_model_without_integer_variables_builds_warning_free(tmp_path):
     assert validate_fmu(str(fmu)) == []
     s = Slave(str(fmu), {"gain": -2.0}, {"u": 1.5})
     assert s.get(["y"]) == [-3.0]
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         s.fmu.setInteger([0], [1])
     s.close()
     md = read_model_description(str(fmu))
     assert [(v.name, v.valueReference, v.min, v.max) for v in md.modelVariables] == [
-        ("u", 0, None, None), ("y", 1, None, None), ("gain", 2, "-10.0", "10.0")]
+        ("u", 0, None, None),
+        ("y", 1, None, None),
+        ("gain", 2, "-10.0", "10.0"),
+    ]
 
 
 def test_adding_a_parameter_is_one_line_and_changes_the_guid(tmp_path):
@@ -526,8 +661,11 @@ def test_adding_a_parameter_is_one_line_and_changes_the_guid(tmp_path):
 
     d = _model_dir(tmp_path, TINY)
     first = read_model_description(str(build_model_dir(d, tmp_path / "a")))
-    (d / "model.toml").write_text(TINY.replace('gain = {', 'offset = {causality = "parameter", unit = "1", '
-                                                         'start = 0.25, description = "offset"}\ngain = {'))
+    (d / "model.toml").write_text(
+        TINY.replace(
+            "gain = {", 'offset = {causality = "parameter", unit = "1", start = 0.25, description = "offset"}\ngain = {'
+        )
+    )
     second = read_model_description(str(build_model_dir(d, tmp_path / "b")))
     assert first.guid != second.guid
     names = {v.name: (v.valueReference, v.causality) for v in second.modelVariables}
@@ -535,13 +673,20 @@ def test_adding_a_parameter_is_one_line_and_changes_the_guid(tmp_path):
     assert [d.name for d in second.outputs[0].dependencies] == ["u"]
 
 
-@pytest.mark.parametrize("line, key, allowed", [
-    ('z = {causality = "output", unit = "1", description = "no depends"}', "variables.z.depends", "required for an output"),
-    ('z = {causality = "parameter", unit = "furlong", start = 1.0}', "variables.z.unit", "one of"),
-    ('z = {causality = "parameter", unit = "1"}', "variables.z.start", "required for an parameter"),
-    ('z = {causality = "parameter", start = 5.0, max = 1.0}', "variables.z.start", "outside [min, max]"),
-    ('z = {causality = "output", depends = ["gain"]}', "variables.z.depends", "not an input"),
-])
+@pytest.mark.parametrize(
+    "line, key, allowed",
+    [
+        (
+            'z = {causality = "output", unit = "1", description = "no depends"}',
+            "variables.z.depends",
+            "required for an output",
+        ),
+        ('z = {causality = "parameter", unit = "furlong", start = 1.0}', "variables.z.unit", "one of"),
+        ('z = {causality = "parameter", unit = "1"}', "variables.z.start", "required for an parameter"),
+        ('z = {causality = "parameter", start = 5.0, max = 1.0}', "variables.z.start", "outside [min, max]"),
+        ('z = {causality = "output", depends = ["gain"]}', "variables.z.depends", "not an input"),
+    ],
+)
 def test_declaration_errors_name_the_file_and_key(tmp_path, line, key, allowed):
     from wpl_mbd.errors import ConfigError
     from wpl_mbd.fmu_declaration import load_declaration

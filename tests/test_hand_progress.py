@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wpl_mbd.build.from_scenario import make_controller
+from wpl_mbd.assembly.from_scenario import make_controller
 from wpl_mbd.components.planner import HandProgressPlanner
 from wpl_mbd.config import load_scenario, resolve_scenario
 from wpl_mbd.errors import ConfigError
@@ -45,14 +45,22 @@ def test_segment_ends_within_the_tolerance_and_a_passed_segment_ends_at_once():
 
 def drive(controller, hand_at, force, t_end, h):
     """Step the controller alone: the hand at hand_at(t), a constant measured force; returns the reference."""
-    controller.set_inputs({**dict(zip(("pos_x_m", "pos_y_m", "pos_z_m"), hand_at(0.0))),
-                           **dict(zip(("force_x_N", "force_y_N", "force_z_N"), force))})
+    controller.set_inputs(
+        {
+            **dict(zip(("pos_x_m", "pos_y_m", "pos_z_m"), hand_at(0.0))),
+            **dict(zip(("force_x_N", "force_y_N", "force_z_N"), force)),
+        }
+    )
     controller.initialize(0.0)
     refs = []
     for i in range(int(round(t_end / h))):
         t = i * h
-        controller.set_inputs({**dict(zip(("pos_x_m", "pos_y_m", "pos_z_m"), hand_at(t))),
-                               **dict(zip(("force_x_N", "force_y_N", "force_z_N"), force))})
+        controller.set_inputs(
+            {
+                **dict(zip(("pos_x_m", "pos_y_m", "pos_z_m"), hand_at(t))),
+                **dict(zip(("force_x_N", "force_y_N", "force_z_N"), force)),
+            }
+        )
         out = controller.get_outputs()
         refs.append([out["ref_pos_x_m"], out["ref_pos_y_m"]])
         controller.do_step(t, h)
@@ -65,8 +73,7 @@ def scenario(progress):
     """paper-experiment with ``progress``; while the hand drives, a path point per 0.014 m of its progress."""
     s = load_scenario("paper-experiment")
     planner = s.planner.model_copy(update={"progress": progress, "hand_path_point_spacing_m": 0.014})
-    return s.model_copy(update={"planner": planner,
-                                "scenario": s.scenario.model_copy(update={"iterations": 1})})
+    return s.model_copy(update={"planner": planner, "scenario": s.scenario.model_copy(update={"iterations": 1})})
 
 
 def test_the_hand_sets_the_period_and_adams_waypoints_go_to_the_ilc():
@@ -98,9 +105,13 @@ def test_planner_progress_is_held_back_by_the_re_plans():
 
 
 def test_hand_first_uses_the_hand_in_iteration_1_only():
-    c = make_controller(scenario("hand_first").model_copy(
-        update={"scenario": load_scenario("paper-experiment").scenario.model_copy(update={"iterations": 2})}),
-        "proposed", 0.01)
+    c = make_controller(
+        scenario("hand_first").model_copy(
+            update={"scenario": load_scenario("paper-experiment").scenario.model_copy(update={"iterations": 2})}
+        ),
+        "proposed",
+        0.01,
+    )
     c.initialize(0.0)
     assert c.hand is not None and c.reference is c.hand
     c._begin_iteration(1.0)  # iteration 2
@@ -122,7 +133,7 @@ def test_progress_key_is_checked_and_absent_means_planner(tmp_path):
 
 
 def test_the_leader_system_file_builds_with_the_leading_human_and_hand_first():
-    from wpl_mbd.build import load_system
+    from wpl_mbd.assembly import load_system
     from wpl_mbd.config import models_dir
 
     built = load_system(models_dir() / "systems" / "paper-experiment-leader.toml")
@@ -131,7 +142,10 @@ def test_the_leader_system_file_builds_with_the_leading_human_and_hand_first():
     human.initialize(0.0)
     try:
         assert human.get_variables(["progression_mode", "lead_scope", "period_spread"]) == {
-            "progression_mode": 2.0, "lead_scope": 0.0, "period_spread": 0.0}
+            "progression_mode": 2.0,
+            "lead_scope": 0.0,
+            "period_spread": 0.0,
+        }
         assert human.get_variables(["iteration_period_s"])["iteration_period_s"] == pytest.approx(32.49, abs=0.005)
     finally:
         human.terminate()

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from wpl_mbd.build import load_system
+from wpl_mbd.assembly import load_system
 from wpl_mbd.cli import main
 from wpl_mbd.config.scenario import models_dir
 from wpl_mbd.errors import ConfigError
@@ -17,8 +17,23 @@ REHEARSAL = models_dir() / "hil-rehearsal.toml"
 
 
 def test_ft300_bench_dry_run_one_iteration(tmp_path, capsys):
-    code = main(["hil", "run", str(SYSTEMS / "hil-ft300-bench.toml"), "--dry-run", "--yes", "--iterations", "1",
-                 "--scenario", str(REHEARSAL), "--out", str(tmp_path), "--set", "sensor.stale_after_s=0.5"])
+    code = main(
+        [
+            "hil",
+            "run",
+            str(SYSTEMS / "hil-ft300-bench.toml"),
+            "--dry-run",
+            "--yes",
+            "--iterations",
+            "1",
+            "--scenario",
+            str(REHEARSAL),
+            "--out",
+            str(tmp_path),
+            "--set",
+            "sensor.stale_after_s=0.5",
+        ]
+    )
     cap = capsys.readouterr()
     out = cap.out
     assert code == 0, out + cap.err
@@ -53,8 +68,10 @@ def test_hil_run_refuses_a_system_without_hil(capsys):
 
 
 def test_bad_hil_parameter_named(capsys):
-    assert main(["hil", "run", str(SYSTEMS / "hil-sawyer.toml"), "--dry-run", "--yes",
-                 "--set", "robot.level=\"force\""]) == 2
+    assert (
+        main(["hil", "run", str(SYSTEMS / "hil-sawyer.toml"), "--dry-run", "--yes", "--set", 'robot.level="force"'])
+        == 2
+    )
     assert "components.robot.parameters.level = 'force'" in capsys.readouterr().err
 
 
@@ -65,8 +82,10 @@ def test_no_input_to_confirm_on_says_pass_yes_and_moves_nothing(tmp_path, capsys
         raise EOFError
 
     summary = run_bench(built, tmp_path, yes=False, dry_run=True, ask=closed_stdin, say=lambda *_: None)
-    assert summary["error"] == ("WplError: not confirmed: no input to ask for confirmation on; pass --yes to start "
-                                "without asking (nothing moved)")
+    assert summary["error"] == (
+        "WplError: not confirmed: no input to ask for confirmation on; pass --yes to start "
+        "without asking (nothing moved)"
+    )
     assert not (tmp_path / "run.mcap").exists()
 
 
@@ -75,11 +94,17 @@ def test_the_force_limit_cannot_exceed_the_iso_ts_15066_hand_value(value, code, 
     from wpl_mbd.hil.ft300_component import validate_parameters
 
     if code is None:
-        assert validate_parameters({"max_force_N": value}, "b.toml", "components.sensor.parameters")["max_force_N"] == 140.0
+        assert (
+            validate_parameters({"max_force_N": value}, "b.toml", "components.sensor.parameters")["max_force_N"]
+            == 140.0
+        )
         return
-    with pytest.raises(ConfigError, match=r"components.sensor.parameters.max_force_N = .*: must be in \(0, 140\] N: "
-                                          r"a safe stop above the permissible quasi-static contact force for the hand "
-                                          r"of ISO/TS 15066"):
+    with pytest.raises(
+        ConfigError,
+        match=r"components.sensor.parameters.max_force_N = .*: must be in \(0, 140\] N: "
+        r"a safe stop above the permissible quasi-static contact force for the hand "
+        r"of ISO/TS 15066",
+    ):
         validate_parameters({"max_force_N": value}, "b.toml", "components.sensor.parameters")
 
 
@@ -88,8 +113,11 @@ def test_a_rehearsal_scenario_brings_its_own_iteration_count():
     is given; without it the system file's (5) holds. Nothing connects: only the build."""
     from wpl_mbd.hil.bench import preflight_text
 
-    cases = [({}, 5, "the system file"), ({"scenario": str(REHEARSAL)}, 3, f"the scenario {REHEARSAL}"),
-             ({"iterations": 2, "scenario": str(REHEARSAL)}, 2, "--iterations")]
+    cases = [
+        ({}, 5, "the system file"),
+        ({"scenario": str(REHEARSAL)}, 3, f"the scenario {REHEARSAL}"),
+        ({"iterations": 2, "scenario": str(REHEARSAL)}, 2, "--iterations"),
+    ]
     for kwargs, count, source in cases:
         built = load_bench(SYSTEMS / "hil-ft300-bench.toml", dry_run=True, **kwargs)
         assert built.iterations == count

@@ -95,8 +95,9 @@ def test_bad_crc_dropped_and_counted(link):
     sim, drv = link
     sim.stall(30.0)
     good0, bad0 = drv.parser.good_frames, drv.parser.bad_crc_frames
-    sim.send_raw(frame((100, 0, 0, 0, 0, 0)) + frame((999, 999, 999, 0, 0, 0), corrupt=True)
-                 + frame((200, 0, 0, 0, 0, 0)))
+    sim.send_raw(
+        frame((100, 0, 0, 0, 0, 0)) + frame((999, 999, 999, 0, 0, 0), corrupt=True) + frame((200, 0, 0, 0, 0, 0))
+    )
     assert wait_for(lambda: drv.parser.good_frames == good0 + 2)
     assert drv.parser.bad_crc_frames == bad0 + 1
     assert drv.latest().force_N[0] == pytest.approx(2.0, abs=1e-12)  # never 9.99
@@ -200,7 +201,7 @@ def test_parser_counts_without_a_port():
     stream = frame((1, 2, 3, 4, 5, 6)) + frame((7, 8, 9, 0, 0, 0), corrupt=True) + frame((7, 8, 9, 0, 0, 0))
     out = []
     for i in range(0, len(stream), 5):  # split reads
-        out += p.feed(stream[i:i + 5])
+        out += p.feed(stream[i : i + 5])
     assert [f.counts for f in out] == [(1, 2, 3, 4, 5, 6), (7, 8, 9, 0, 0, 0)]
     assert p.bad_crc_frames == 1 and p.good_frames == 2
 

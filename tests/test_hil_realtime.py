@@ -18,8 +18,7 @@ from wpl_mbd.hil.realtime import SWITCH_INTERVAL_S, RealtimeMaster
 
 
 class Constant(Component):
-    description = ComponentDescription(kind="constant", inputs=(), outputs=(Port("x_m", "m"),),
-                                       feedthrough=frozenset())
+    description = ComponentDescription(kind="constant", inputs=(), outputs=(Port("x_m", "m"),), feedthrough=frozenset())
 
     def __init__(self, name, fail_at_step=None):
         super().__init__(name)

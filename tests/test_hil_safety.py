@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from wpl_mbd.errors import ConfigError
 from wpl_mbd.hil import ft300_component, sawyer_component
 from wpl_mbd.hil.ft300_component import Ft300Component
 from wpl_mbd.hil.safety import ISO_TS_15066_HAND_QUASI_STATIC_N, SafetyMonitor
 from wpl_mbd.hil.sawyer_component import SawyerComponent
-from wpl_mbd.errors import ConfigError
 
 
 def readings(force=(0.0, 0.0, 0.0), frame_age=0.005, pos=(0.0, 0.5, 0.0), age=0.005, dq=0.0):

@@ -16,7 +16,7 @@ import pytest
 import roslibpy
 from roslibpy.ros1.actionlib import ActionClient, Goal
 
-from wpl_mbd.build.from_system_file import BuiltSystem
+from wpl_mbd.assembly.from_system_file import BuiltSystem
 from wpl_mbd.config.scenario import load_scenario, models_dir
 from wpl_mbd.config.system_file import load_system_file
 from wpl_mbd.hil import ros_messages as M
@@ -53,8 +53,15 @@ def wait_twin_time(latest, seconds, step_s=0.001, timeout=30.0):
 
 @pytest.fixture(scope="module")
 def twin():
-    tw = SawyerTwin({"stiffness_xy_N_per_m": K_XY, "damping_xy_N_s_per_m": D_XY, "start_x_m": START[0],
-                     "start_y_m": START[1], "start_z_m": START[2]})
+    tw = SawyerTwin(
+        {
+            "stiffness_xy_N_per_m": K_XY,
+            "damping_xy_N_s_per_m": D_XY,
+            "start_x_m": START[0],
+            "start_y_m": START[1],
+            "start_z_m": START[2],
+        }
+    )
     tw.start()
     host, port = tw.url[5:].split(":")
     ros = roslibpy.Ros(host=host, port=int(port))
@@ -154,8 +161,9 @@ def _cosim_waypoints(iterations=3):
 
 
 def test_dry_run_learns_the_cosimulated_waypoints(tmp_path):
-    built = load_bench(SYSTEMS / "hil-sawyer.toml", dry_run=True, iterations=3, scenario=str(REHEARSAL),
-                       overrides=RELAXED)
+    built = load_bench(
+        SYSTEMS / "hil-sawyer.toml", dry_run=True, iterations=3, scenario=str(REHEARSAL), overrides=RELAXED
+    )
     summary = run_bench(built, tmp_path, yes=True, dry_run=True, say=lambda *_: None)
     assert summary["error"] is None and summary["iterations"] == 3, summary["error"]
     log = read_log(tmp_path / "run.mcap")
@@ -176,13 +184,21 @@ def test_dry_run_learns_the_cosimulated_waypoints(tmp_path):
     assert len(metrics["methods"]["proposed"]["iterations"]) == 3
 
 
-@pytest.mark.parametrize("override,expect", [
-    ({"sensor.max_force_N": 1.5}, "interaction force"),
-    ({"robot.workspace_max_y_m": 0.51}, "outside the workspace box"),
-])
+@pytest.mark.parametrize(
+    "override,expect",
+    [
+        ({"sensor.max_force_N": 1.5}, "interaction force"),
+        ({"robot.workspace_max_y_m": 0.51}, "outside the workspace box"),
+    ],
+)
 def test_violation_latches_and_the_last_command_is_stop(tmp_path, override, expect):
-    built = load_bench(SYSTEMS / "hil-sawyer.toml", dry_run=True, iterations=1, scenario=str(REHEARSAL),
-                       overrides={**RELAXED, **override})
+    built = load_bench(
+        SYSTEMS / "hil-sawyer.toml",
+        dry_run=True,
+        iterations=1,
+        scenario=str(REHEARSAL),
+        overrides={**RELAXED, **override},
+    )
     robot = built.system.components["robot"]
     seen = {}
     stop_twin = robot.twin.stop
@@ -191,8 +207,9 @@ def test_violation_latches_and_the_last_command_is_stop(tmp_path, override, expe
         host, port = robot.twin.url[5:].split(":")
         ros = roslibpy.Ros(host=host, port=int(port))
         ros.run(timeout=10)
-        seen.update(roslibpy.Service(ros, M.TWIN_LAST_COMMAND, "std_srvs/Trigger").call(
-            roslibpy.ServiceRequest(), timeout=5))
+        seen.update(
+            roslibpy.Service(ros, M.TWIN_LAST_COMMAND, "std_srvs/Trigger").call(roslibpy.ServiceRequest(), timeout=5)
+        )
         ros.close()
         stop_twin()
 
@@ -206,8 +223,21 @@ def test_violation_latches_and_the_last_command_is_stop(tmp_path, override, expe
 
 def test_killed_run_leaves_a_whole_log(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "wpl_mbd.cli", "hil", "run", str(SYSTEMS / "hil-sawyer.toml"), "--dry-run", "--yes",
-           "--scenario", str(REHEARSAL), "--out", str(tmp_path), *sum((["--set", f"{k}={v}"] for k, v in RELAXED.items()), [])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "wpl_mbd.cli",
+        "hil",
+        "run",
+        str(SYSTEMS / "hil-sawyer.toml"),
+        "--dry-run",
+        "--yes",
+        "--scenario",
+        str(REHEARSAL),
+        "--out",
+        str(tmp_path),
+        *sum((["--set", f"{k}={v}"] for k, v in RELAXED.items()), []),
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log = tmp_path / "run.mcap"
     try:
@@ -235,7 +265,9 @@ def test_torque_level_refused_below_the_asked_rate(twin):
         # the twin publishes joint_states at the SDK's 100 Hz: 1 kHz torque control is refused; the
         # measured figure depends on the machine's load, so only a bound is asserted: at most twice
         # the twin's rate (bursts after a stall), far below the 1 kHz asked
-        with pytest.raises(ComponentError, match=r"refused: the joint-state rate measured over .* is ([\d.]+) Hz") as info:
+        with pytest.raises(
+            ComponentError, match=r"refused: the joint-state rate measured over .* is ([\d.]+) Hz"
+        ) as info:
             comp.initialize(0.0)
         measured = float(re.search(r"is ([\d.]+) Hz", str(info.value)).group(1))
         assert 0.0 < measured <= 2 * STATE_RATE_HZ
@@ -245,8 +277,21 @@ def test_torque_level_refused_below_the_asked_rate(twin):
 
 def test_ctrl_c_stops_the_robot_first_then_saves(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "wpl_mbd.cli", "hil", "run", str(SYSTEMS / "hil-sawyer.toml"), "--dry-run", "--yes",
-           "--scenario", str(REHEARSAL), "--out", str(tmp_path), *sum((["--set", f"{k}={v}"] for k, v in RELAXED.items()), [])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "wpl_mbd.cli",
+        "hil",
+        "run",
+        str(SYSTEMS / "hil-sawyer.toml"),
+        "--dry-run",
+        "--yes",
+        "--scenario",
+        str(REHEARSAL),
+        "--out",
+        str(tmp_path),
+        *sum((["--set", f"{k}={v}"] for k, v in RELAXED.items()), []),
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "run.mcap"
     try:

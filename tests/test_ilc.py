@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
-
 from conftest import with_changes
+
+from wpl_mbd.assembly import run_method
 from wpl_mbd.errors import LearningError
 from wpl_mbd.evaluation.metrics import iteration_metrics
 from wpl_mbd.learning.ilc import ilc_update
-from wpl_mbd.build import run_method
 
 
 def test_ilc_update_is_eq12():
@@ -30,7 +30,11 @@ def test_spatial_ilc_error_contracts_by_exactly_one_minus_lambda_kh(paper_sim):
     scenario = with_changes(paper_sim, scenario__iterations=6)
     run = run_method(scenario, "ilc")
     assert run.error is None and len(run.records) == 6
-    path, lam, k = scenario.path.geometry(), scenario.spatial_ilc.learning_rate_m_per_N, scenario.human.stiffness_N_per_m
+    path, lam, k = (
+        scenario.path.geometry(),
+        scenario.spatial_ilc.learning_rate_m_per_N,
+        scenario.human.stiffness_N_per_m,
+    )
     errors = [_errors(r.summary, path) for r in run.records]
     assert np.max(np.abs(errors[0])) == pytest.approx(0.2)  # W_0 is the straight line: error = the sinusoid
     for e_t, e_next in zip(errors, errors[1:]):

@@ -12,8 +12,14 @@ import numpy as np
 import pytest
 
 from wpl_mbd.components.dart_sawyer import DartSawyer
-from wpl_mbd.components.impedance_kernel import (NOT_FINITE, NOT_POSITIVE_DEFINITE, OK, SATURATED, hand_outputs,
-                                                 impedance_torque)
+from wpl_mbd.components.impedance_kernel import (
+    NOT_FINITE,
+    NOT_POSITIVE_DEFINITE,
+    OK,
+    SATURATED,
+    hand_outputs,
+    impedance_torque,
+)
 from wpl_mbd.errors import ComponentError
 
 RNG_SEED = 20261215
@@ -23,9 +29,19 @@ RNG_SEED = 20261215
 def robot(request):
     r = DartSawyer("robot", mode=request.param, stiffness_xy_N_per_m=800.0)
     r.initialize(0.0)
-    r.set_inputs({"ref_pos_x_m": 0.02, "ref_pos_y_m": 0.47, "ref_pos_z_m": 0.003, "ref_vel_x_m_per_s": 0.05,
-                  "ref_vel_y_m_per_s": -0.02, "ref_acc_x_m_per_s2": 0.3, "meas_force_x_N": 2.0,
-                  "meas_force_y_N": -1.5, "meas_force_z_N": 0.4})
+    r.set_inputs(
+        {
+            "ref_pos_x_m": 0.02,
+            "ref_pos_y_m": 0.47,
+            "ref_pos_z_m": 0.003,
+            "ref_vel_x_m_per_s": 0.05,
+            "ref_vel_y_m_per_s": -0.02,
+            "ref_acc_x_m_per_s2": 0.3,
+            "meas_force_x_N": 2.0,
+            "meas_force_y_N": -1.5,
+            "meas_force_z_N": 0.4,
+        }
+    )
     r.do_step(0.0, 0.001)  # computes the held terms
     return r
 
@@ -45,8 +61,9 @@ def _states(robot, n):
 def _kernel(robot, state, queries, limits=None, max_abs=None):
     limits = np.full(7, np.inf) if limits is None else limits
     max_abs = np.zeros(7) if max_abs is None else max_abs
-    return impedance_torque(*state, *queries, robot._kernel_held, robot._pose_gain, robot._kernel_gains,
-                            limits, max_abs)
+    return impedance_torque(
+        *state, *queries, robot._kernel_held, robot._pose_gain, robot._kernel_gains, limits, max_abs
+    )
 
 
 def test_compiled_law_equals_the_numpy_law_to_rounding(robot):
@@ -104,8 +121,9 @@ def test_hand_outputs_are_position_minus_origin_linear_velocity_and_angles(robot
         q, dq, jac, pose = state
         out = hand_outputs(*state, robot.origin)
         np.testing.assert_allclose(out[:3], pose[:3, 3] - robot.origin, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(out[3:6], np.array(robot._hand.getLinearVelocity(robot._frame, robot._frame)),
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            out[3:6], np.array(robot._hand.getLinearVelocity(robot._frame, robot._frame)), rtol=0, atol=1e-12
+        )
         np.testing.assert_array_equal(out[6:], q)
 
 
@@ -126,7 +144,8 @@ def test_initialize_compiles_the_loops_signatures_so_the_first_step_compiles_not
         "before = (len(impedance_torque.signatures), len(hand_outputs.signatures))\n"
         "r.set_inputs({'ref_pos_x_m': 0.0, 'ref_pos_y_m': 0.5, 'ref_pos_z_m': 0.0, 'ext_force_x_N': 1.0})\n"
         "r.do_step(0.0, 0.001); r.output_values(); r.get_outputs()\n"
-        "print(before, (len(impedance_torque.signatures), len(hand_outputs.signatures)))\n")
+        "print(before, (len(impedance_torque.signatures), len(hand_outputs.signatures)))\n"
+    )
     assert out.split() == ["(1,", "1)", "(1,", "1)"]
 
 
@@ -145,6 +164,7 @@ def test_without_a_writable_cache_the_law_is_compiled_in_process():
         "from wpl_mbd.components import impedance_kernel as k\n"
         "q = np.arange(7.0); pose = np.eye(4); pose[:3, 3] = (1, 2, 3)\n"
         "jac = np.ones((6, 7))\n"
-        "print(k.hand_outputs(q, np.ones(7), jac, pose, np.zeros(3)).tolist()[:6], k.hand_outputs._cache.__class__.__name__)\n")
+        "print(k.hand_outputs(q, np.ones(7), jac, pose, np.zeros(3)).tolist()[:6], k.hand_outputs._cache.__class__.__name__)\n"
+    )
     assert out.split("]")[0] == "[1.0, 2.0, 3.0, 7.0, 7.0, 7.0"
     assert "NullCache" in out

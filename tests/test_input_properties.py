@@ -27,11 +27,17 @@ PYTHON_SYSTEM = tomllib.loads((models_dir() / "systems" / "paper-sim-python.toml
 PYTHON_SYSTEM["system"]["scenario"] = (models_dir() / "paper-sim.toml").as_posix()
 FMU_SYSTEM = tomllib.loads((models_dir() / "systems" / "human-sensor-fmu.toml").read_text())
 BASES = {"scenario": SCENARIO, "python-system": PYTHON_SYSTEM, "fmu-system": FMU_SYSTEM}
-PROPERTY = settings(max_examples=200, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+PROPERTY = settings(
+    max_examples=200,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 # ------------------------------------------------------------------ a small TOML writer (tomllib only reads)
+
 
 def _value(v) -> str:
     if isinstance(v, bool):
@@ -87,6 +93,7 @@ def test_the_writer_round_trips_every_base_file():
 
 # ------------------------------------------------------------------ mutations
 
+
 def _paths(d, prefix=()):
     """Every (path, value) below ``d``: dict keys and list indices."""
     items = d.items() if isinstance(d, dict) else enumerate(d)
@@ -97,8 +104,21 @@ def _paths(d, prefix=()):
 
 
 def _replacements(value):
-    out = [str(value), True, False, float("nan"), float("inf"), -float("inf"), 0, -1, 1e300, [value], {"x": 1}, "",
-           "{axs}"]
+    out = [
+        str(value),
+        True,
+        False,
+        float("nan"),
+        float("inf"),
+        -float("inf"),
+        0,
+        -1,
+        1e300,
+        [value],
+        {"x": 1},
+        "",
+        "{axs}",
+    ]
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         out += [-abs(value) - 1, value * 1e12, float(value) if isinstance(value, int) else int(value)]
     return out
@@ -109,8 +129,9 @@ def mutations(draw):
     """(base name, TOML bytes, the key path changed or None for a whole-file change)."""
     name = draw(st.sampled_from(sorted(BASES)))
     data = tomllib.loads(dumps(BASES[name]))  # a deep copy
-    kind = draw(st.sampled_from(["replace", "replace", "replace", "delete", "unknown", "rename-table", "garbage",
-                                 "truncate"]))
+    kind = draw(
+        st.sampled_from(["replace", "replace", "replace", "delete", "unknown", "rename-table", "garbage", "truncate"])
+    )
     if kind == "garbage":
         return name, draw(st.binary(min_size=0, max_size=64)), None
     text = dumps(data)
@@ -138,8 +159,10 @@ def mutations(draw):
         top = path[0]
         if not isinstance(data.get(top), dict):
             return name, text.encode(), None
-        data = {(draw(st.sampled_from(["sytem", "scenarios", "path2", "Components"])) if k == top else k): v
-                for k, v in data.items()}
+        data = {
+            (draw(st.sampled_from(["sytem", "scenarios", "path2", "Components"])) if k == top else k): v
+            for k, v in data.items()
+        }
         return name, dumps(data).encode(), (top,)
     return name, dumps(data).encode(), path
 
@@ -178,17 +201,22 @@ def test_mutated_files_validate_or_fail_in_one_line(tmp_path_factory, capsys, ca
 
 # ------------------------------------------------------------------ real processes
 
+
 def _cli(*args, cwd=None):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "wpl_mbd.cli", *args], capture_output=True, text=True, env=env,
-                          cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "wpl_mbd.cli", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=300
+    )
 
 
-@pytest.mark.parametrize("change,key", [
-    (lambda s: s.replace("iterations = 8", "iterations = true"), "scenario.iterations = True"),
-    (lambda s: s.replace("threshold_N = 1.0 ", "threshold_N = inf "), "learning.threshold_N = inf"),
-    (lambda s: "\x00\xff garbage", "<file>"),
-])
+@pytest.mark.parametrize(
+    "change,key",
+    [
+        (lambda s: s.replace("iterations = 8", "iterations = true"), "scenario.iterations = True"),
+        (lambda s: s.replace("threshold_N = 1.0 ", "threshold_N = inf "), "learning.threshold_N = inf"),
+        (lambda s: "\x00\xff garbage", "<file>"),
+    ],
+)
 def test_simulate_in_a_real_process_fails_in_one_line(tmp_path, change, key):
     path = tmp_path / "s.toml"
     text = change((models_dir() / "paper-sim.toml").read_text())
@@ -201,7 +229,11 @@ def test_simulate_in_a_real_process_fails_in_one_line(tmp_path, change, key):
 
 
 def test_a_valid_tiny_run_in_a_real_process(tmp_path):
-    text = (models_dir() / "systems" / "human-sensor-fmu.toml").read_text().replace("stop_time_s = 10.0", "stop_time_s = 0.02")
+    text = (
+        (models_dir() / "systems" / "human-sensor-fmu.toml")
+        .read_text()
+        .replace("stop_time_s = 10.0", "stop_time_s = 0.02")
+    )
     path = tmp_path / "tiny.toml"
     path.write_text(text)
     proc = _cli("simulate", str(path), "--out", str(tmp_path / "out"), "--no-progress")

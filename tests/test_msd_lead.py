@@ -23,8 +23,13 @@ from wpl_mbd.errors import ComponentError
 M, K, D = 1.5, 200.0, 20.0
 A, OMEGA, PHASE, OFFSET, X0, X1 = 0.2, 10 * math.pi / 3, 4 * math.pi / 3, 0.44, -0.7, -0.1
 SPEED = 0.2  # m/s: a short traversal for the test
-FREE = {"progression_mode": 2, "lead_speed_m_per_s": SPEED, "period_spread": 0.0,
-        "contact_stiffness_N_per_m": 0.0, "contact_damping_N_s_per_m": 0.0}
+FREE = {
+    "progression_mode": 2,
+    "lead_speed_m_per_s": SPEED,
+    "period_spread": 0.0,
+    "contact_stiffness_N_per_m": 0.0,
+    "contact_damping_N_s_per_m": 0.0,
+}
 NAMES = ["voluntary_x_m", "voluntary_y_m", "hand_x_m", "hand_y_m", "iteration_period_s", "iteration_start_s"]
 
 
@@ -43,13 +48,18 @@ def arc_length():
 def min_jerk(t, T):
     """x_v(t), dx_v/dt of the minimum-jerk traversal from X0 to X1 in T (Flash & Hogan 1985)."""
     tau = min(max(t / T, 0.0), 1.0)
-    return (X0 + (X1 - X0) * (10 * tau**3 - 15 * tau**4 + 6 * tau**5),
-            (X1 - X0) * 30 * tau**2 * (1 - tau) ** 2 / T)
+    return (X0 + (X1 - X0) * (10 * tau**3 - 15 * tau**4 + 6 * tau**5), (X1 - X0) * 30 * tau**2 * (1 - tau) ** 2 / T)
 
 
 def still(x, y):
-    return lambda t: {"pos_x_m": x, "pos_y_m": y, "pos_z_m": 0.0,
-                      "vel_x_m_per_s": 0.0, "vel_y_m_per_s": 0.0, "vel_z_m_per_s": 0.0}
+    return lambda t: {
+        "pos_x_m": x,
+        "pos_y_m": y,
+        "pos_z_m": 0.0,
+        "vel_x_m_per_s": 0.0,
+        "vel_y_m_per_s": 0.0,
+        "vel_z_m_per_s": 0.0,
+    }
 
 
 def run(fmu, params, inputs_at, t_end, h, iteration_at=lambda t: 1.0):
@@ -105,8 +115,15 @@ def test_default_lead_speed_gives_table_ii_first_period_on_the_experiment_path()
     """Paper Section V path y = 0.18 sin(pi x / 0.28) + 0.5 on [0, 0.56]: T1 = L / 0.02909 = 32.49 s."""
     amp, omega = 0.18, math.pi / 0.28
     L = quad(lambda s: math.sqrt(1.0 + (amp * omega * math.cos(omega * s)) ** 2), 0.0, 0.56, limit=200)[0]
-    path = {"path_amplitude_m": amp, "path_omega_rad_per_m": omega, "path_phase_rad": 0.0, "path_offset_m": 0.5,
-            "path_x_start_m": 0.0, "path_x_end_m": 0.56, "plane_z_m": 0.0}
+    path = {
+        "path_amplitude_m": amp,
+        "path_omega_rad_per_m": omega,
+        "path_phase_rad": 0.0,
+        "path_offset_m": 0.5,
+        "path_x_start_m": 0.0,
+        "path_x_end_m": 0.56,
+        "plane_z_m": 0.0,
+    }
     c = FmuComponent("human", "msd_human", {"progression_mode": 2, "period_spread": 0.0, **path})
     c.initialize(0.0)
     period = c.get_variables(["iteration_period_s", "lead_speed_m_per_s"])
@@ -126,10 +143,17 @@ def test_lead_mode_on_a_path_of_no_length_is_an_error():
 def test_after_the_led_iteration_the_human_is_the_follower_bit_for_bit(name):
     """lead_scope 0: from the second iteration's restart (re-grip: x_a = X, v_a = V) the outputs equal
     those of progression_mode 1 exactly, for the same robot motion."""
+
     def robot(t):
         s = X0 + 0.1 * t
-        return {"pos_x_m": s, "pos_y_m": y_d(s) + 0.01 * math.sin(5 * t), "pos_z_m": 0.0,
-                "vel_x_m_per_s": 0.1, "vel_y_m_per_s": dy_d(s) * 0.1 + 0.05 * math.cos(5 * t), "vel_z_m_per_s": 0.0}
+        return {
+            "pos_x_m": s,
+            "pos_y_m": y_d(s) + 0.01 * math.sin(5 * t),
+            "pos_z_m": 0.0,
+            "vel_x_m_per_s": 0.1,
+            "vel_y_m_per_s": dy_d(s) * 0.1 + 0.05 * math.cos(5 * t),
+            "vel_z_m_per_s": 0.0,
+        }
 
     def iteration(t):
         return 1.0 if t < 1.0 else 2.0

@@ -31,8 +31,16 @@ M, K, D, KC, DC = 1.5, 200.0, 20.0, 2000.0, 50.0
 A, OMEGA, PHASE, OFFSET, X0, X1, Z = 0.2, 10 * math.pi / 3, 4 * math.pi / 3, 0.44, -0.7, -0.1, 0.0
 K_SERIES = K * KC / (K + KC)  # arm and contact springs in series
 FORCES = ["force_x_N", "force_y_N", "force_z_N"]
-LOCALS = ["voluntary_x_m", "voluntary_y_m", "voluntary_z_m", "hand_x_m", "hand_y_m", "hand_z_m",
-          "iteration_period_s", "iteration_start_s"]
+LOCALS = [
+    "voluntary_x_m",
+    "voluntary_y_m",
+    "voluntary_z_m",
+    "hand_x_m",
+    "hand_y_m",
+    "hand_z_m",
+    "iteration_period_s",
+    "iteration_start_s",
+]
 FOLLOW = {"progression_mode": 1}
 
 
@@ -45,16 +53,30 @@ def dy_d(s):
 
 
 def still(x, y, z=Z):
-    return lambda t: {"pos_x_m": x, "pos_y_m": y, "pos_z_m": z,
-                      "vel_x_m_per_s": 0.0, "vel_y_m_per_s": 0.0, "vel_z_m_per_s": 0.0}
+    return lambda t: {
+        "pos_x_m": x,
+        "pos_y_m": y,
+        "pos_z_m": z,
+        "vel_x_m_per_s": 0.0,
+        "vel_y_m_per_s": 0.0,
+        "vel_z_m_per_s": 0.0,
+    }
 
 
 def on_path(x_start, speed):
     """Robot moving along the desired path at constant x speed: X = (s, y_d(s), plane_z), s = x_start + speed t."""
+
     def robot(t):
         s = x_start + speed * t
-        return {"pos_x_m": s, "pos_y_m": y_d(s), "pos_z_m": Z,
-                "vel_x_m_per_s": speed, "vel_y_m_per_s": dy_d(s) * speed, "vel_z_m_per_s": 0.0}
+        return {
+            "pos_x_m": s,
+            "pos_y_m": y_d(s),
+            "pos_z_m": Z,
+            "vel_x_m_per_s": speed,
+            "vel_y_m_per_s": dy_d(s) * speed,
+            "vel_z_m_per_s": 0.0,
+        }
+
     return robot
 
 
@@ -98,7 +120,7 @@ def test_progression_mode_is_a_fixed_integer_parameter_defaulting_to_time(name):
 @pytest.mark.parametrize("mode", [-1, 3])
 def test_unknown_progression_mode_is_an_error(mode):
     c = FmuComponent("human", "msd_human", {"progression_mode": mode})
-    with pytest.raises(ComponentError, match=r"progression_mode = %d is outside its declared range \[0, 2\]" % mode):
+    with pytest.raises(ComponentError, match=rf"progression_mode = {mode} is outside its declared range \[0, 2\]"):
         c.initialize(0.0)
     c.terminate()
 
@@ -212,8 +234,14 @@ def test_follow_robot_moving_along_the_path_gets_only_the_lag_force(h):
     out = run("msd_human", FOLLOW, on_path(-0.65, u), 3.0, h)
     late = out[out[:, 0] >= 1.0]
     big_omega = OMEGA * u
-    mass_lag = (abs(complex(KC, DC * big_omega)) / abs(complex(K + KC - M * big_omega**2, (D + DC) * big_omega))
-                * M * A * OMEGA**2 * u**2)
+    mass_lag = (
+        abs(complex(KC, DC * big_omega))
+        / abs(complex(K + KC - M * big_omega**2, (D + DC) * big_omega))
+        * M
+        * A
+        * OMEGA**2
+        * u**2
+    )
     assert 0.29 < mass_lag < 0.31
     hold_x, hold_y = KC * u * h / 2, KC * A * OMEGA * u * h / 2
     fx, fy, fz = np.abs(late[:, 1:]).max(axis=0)
@@ -231,9 +259,16 @@ def test_follow_robot_moving_along_the_path_gets_only_the_lag_force(h):
 def time_mode_inputs(t):
     """A moving robot, two new iterations and a release: every branch of the time mode."""
     k = 0 if t < 0.4 - 1e-9 else (1 if t < 0.8 - 1e-9 else 2)
-    return {"pos_x_m": -0.68 + 0.2 * t, "pos_y_m": 0.4 + 0.05 * math.sin(4 * t), "pos_z_m": 0.01 * t,
-            "vel_x_m_per_s": 0.2, "vel_y_m_per_s": 0.2 * math.cos(4 * t), "vel_z_m_per_s": 0.01,
-            "iteration": k, "learning": 0.0 if 0.6 - 1e-9 <= t < 0.7 - 1e-9 else 1.0}
+    return {
+        "pos_x_m": -0.68 + 0.2 * t,
+        "pos_y_m": 0.4 + 0.05 * math.sin(4 * t),
+        "pos_z_m": 0.01 * t,
+        "vel_x_m_per_s": 0.2,
+        "vel_y_m_per_s": 0.2 * math.cos(4 * t),
+        "vel_z_m_per_s": 0.01,
+        "iteration": k,
+        "learning": 0.0 if 0.6 - 1e-9 <= t < 0.7 - 1e-9 else 1.0,
+    }
 
 
 TIME_PARAMS = {"period_s": 0.5, "period_spread": 0.3, "seed": 7}
@@ -246,8 +281,11 @@ def reference_fmus(tmp_path_factory):
     import importlib.util
 
     try:
-        tar = subprocess.run(["git", "-C", str(REPO), "archive", REFERENCE_COMMIT, "fmus", "wpl_mbd/fmu_build.py"],
-                             capture_output=True, check=True).stdout
+        tar = subprocess.run(
+            ["git", "-C", str(REPO), "archive", REFERENCE_COMMIT, "fmus", "wpl_mbd/fmu_build.py"],
+            capture_output=True,
+            check=True,
+        ).stdout
     except (OSError, subprocess.CalledProcessError) as e:
         pytest.skip(f"the reference sources of {REFERENCE_COMMIT[:7]} are not available: {e}")
     root = tmp_path_factory.mktemp("reference")
@@ -308,8 +346,14 @@ def test_follow_delayed_human_sees_a_step_late_but_the_contact_reacts_at_once():
 
     def robot(t):
         x, y = (x0, y_d(x0)) if t < t0 else (x1, y_d(x1) + off)
-        return {"pos_x_m": x, "pos_y_m": y, "pos_z_m": Z,
-                "vel_x_m_per_s": 0.0, "vel_y_m_per_s": 0.0, "vel_z_m_per_s": 0.0}
+        return {
+            "pos_x_m": x,
+            "pos_y_m": y,
+            "pos_z_m": Z,
+            "vel_x_m_per_s": 0.0,
+            "vel_y_m_per_s": 0.0,
+            "vel_z_m_per_s": 0.0,
+        }
 
     names = FORCES + LOCALS[:6]
     delayed = run("msd_human_delayed", {**FOLLOW, "reaction_delay_s": D2}, robot, t_end, H2, names)
@@ -329,7 +373,7 @@ def test_follow_delayed_human_sees_a_step_late_but_the_contact_reacts_at_once():
     np.testing.assert_allclose(delayed[:, 5], [y_d(s) for s in seen_x], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(undelayed[:, 4], np.where(t < t0, x0, x1))
     # the models differ while the delayed human aims at the old point ...
-    assert np.abs(delayed[i0 + 1:i0 + lag, 1:3] - undelayed[i0 + 1:i0 + lag, 1:3]).max() > 1.0
+    assert np.abs(delayed[i0 + 1 : i0 + lag, 1:3] - undelayed[i0 + 1 : i0 + lag, 1:3]).max() > 1.0
     # ... and settle to the same steady state, with bounded forces all along
     for out in (delayed, undelayed):
         np.testing.assert_allclose(out[-1, 1:4], [0.0, -K_SERIES * off, 0.0], rtol=0, atol=1e-6)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wpl_mbd.build import load_system
+from wpl_mbd.assembly import load_system
 from wpl_mbd.components.protocol import Component, ComponentDescription, Port
 from wpl_mbd.config import models_dir
 from wpl_mbd.cosim import Connection, Master, System
@@ -23,12 +23,17 @@ class Logged(Component):
 
     def __init__(self, name, inputs, outputs, feedthrough):
         super().__init__(name)
-        self.description = ComponentDescription("logged", tuple(Port(n, "m") for n in inputs),
-                                                tuple(Port(n, "m") for n in outputs), feedthrough=frozenset(feedthrough))
+        self.description = ComponentDescription(
+            "logged",
+            tuple(Port(n, "m") for n in inputs),
+            tuple(Port(n, "m") for n in outputs),
+            feedthrough=frozenset(feedthrough),
+        )
         self.u = {n: 0.0 for n in inputs}
         self.sets, self.steps = [], []
 
-    def initialize(self, t0): pass
+    def initialize(self, t0):
+        pass
 
     def set_inputs(self, values):
         self.sets.append(dict(values))
@@ -45,7 +50,8 @@ class Gain(Logged):
         super().__init__(name, ["u"], ["y"], {("u", "y")})
         self.k = k
 
-    def get_outputs(self): return {"y": self.k * self.u["u"]}
+    def get_outputs(self):
+        return {"y": self.k * self.u["u"]}
 
 
 class Sum(Logged):
@@ -54,7 +60,8 @@ class Sum(Logged):
     def __init__(self, name):
         super().__init__(name, ["a", "b"], ["y"], {("a", "y"), ("b", "y")})
 
-    def get_outputs(self): return {"y": self.u["a"] + self.u["b"]}
+    def get_outputs(self):
+        return {"y": self.u["a"] + self.u["b"]}
 
 
 class Integrator(Logged):
@@ -64,7 +71,8 @@ class Integrator(Logged):
         super().__init__(name, ["u"], ["y"], set())
         self.x = x0
 
-    def get_outputs(self): return {"y": self.x}
+    def get_outputs(self):
+        return {"y": self.x}
 
     def do_step(self, t, h):
         super().do_step(t, h)
@@ -78,7 +86,8 @@ class Ramp(Logged):
         super().__init__(name, [], ["y"], set())
         self.k = 0
 
-    def get_outputs(self): return {"y": float(self.k + 1)}
+    def get_outputs(self):
+        return {"y": float(self.k + 1)}
 
     def do_step(self, t, h):
         super().do_step(t, h)
@@ -153,11 +162,14 @@ def test_the_recorder_states_its_rate_and_records_every_n_base_steps():
     assert master.recorder["s.y"].tolist() == [2.0, 2.0 * 3, 2.0 * 7]  # k = 0, 3 (held from 2), 6
 
 
-@pytest.mark.parametrize("multiples,message", [
-    ({"x": 2}, "multiples: unknown component 'x'"),
-    ({"s": 0}, "multiples.s = 0: the communication step of 's' must be an integer multiple >= 1"),
-    ({"s": 1.5}, "multiples.s = 1.5"),
-])
+@pytest.mark.parametrize(
+    "multiples,message",
+    [
+        ({"x": 2}, "multiples: unknown component 'x'"),
+        ({"s": 0}, "multiples.s = 0: the communication step of 's' must be an integer multiple >= 1"),
+        ({"s": 1.5}, "multiples.s = 1.5"),
+    ],
+)
 def test_bad_multiples_are_refused(multiples, message):
     system = System([Ramp("r"), Gain("s", 2.0)], [Connection("r.y", "s.u")])
     with pytest.raises(WplError, match=message):
@@ -198,8 +210,10 @@ def test_a_step_that_is_not_a_multiple_of_the_base_step_is_refused_naming_file_k
     path = _system_file(tmp_path, FMU_ONLY.format(sensor_step="step_s = 0.0025"))
     with pytest.raises(ConfigError) as info:
         load_system(path)
-    assert str(info.value) == (f"{path}: components.sensor.step_s = 0.0025: an integer multiple of system.step_s "
-                               "= 0.001 s (0.001, 0.002, 0.003, ... s)")
+    assert str(info.value) == (
+        f"{path}: components.sensor.step_s = 0.0025: an integer multiple of system.step_s "
+        "= 0.001 s (0.001, 0.002, 0.003, ... s)"
+    )
 
 
 def test_the_fmu_only_two_rate_system_equals_the_one_rate_run(tmp_path):
@@ -220,8 +234,9 @@ def test_the_fmu_only_two_rate_system_equals_the_one_rate_run(tmp_path):
     one, two = runs["one"], runs["two"]
     assert one.columns == two.columns and len(one) == len(two) == 501
     for a in "xyz":
-        np.testing.assert_allclose(two[f"sensor.measured_force_{a}_N"], one[f"sensor.measured_force_{a}_N"],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            two[f"sensor.measured_force_{a}_N"], one[f"sensor.measured_force_{a}_N"], rtol=0, atol=1e-12
+        )
         np.testing.assert_array_equal(two[f"human.force_{a}_N"], one[f"human.force_{a}_N"])
     # and it is held: the sensor output changes only at its 10 ms points
     changes = np.flatnonzero(np.diff(two["sensor.measured_force_y_N"])) + 1

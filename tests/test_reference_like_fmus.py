@@ -15,12 +15,12 @@ import csv
 
 import numpy as np
 import pytest
+from conftest import build_test_fmu
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
-
-from conftest import build_test_fmu
 from reference_like_fmus import FEEDTHROUGH_C, FEEDTHROUGH_XML, STAIR_C, STAIR_XML
-from wpl_mbd.build import load_system
+
+from wpl_mbd.assembly import load_system
 from wpl_mbd.components.fmu import FmuComponent
 from wpl_mbd.components.protocol import Component, ComponentDescription, Port
 from wpl_mbd.cosim import Connection, Master, System
@@ -32,8 +32,11 @@ H = 0.25  # binary-exact steps: our t0 + k h and fmpy's start + k * interval are
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
     d = tmp_path_factory.mktemp("reference_like")
-    return {"dir": d, "stair": build_test_fmu(d, "stair", STAIR_C, STAIR_XML),
-            "feedthrough": build_test_fmu(d, "feedthrough", FEEDTHROUGH_C, FEEDTHROUGH_XML)}
+    return {
+        "dir": d,
+        "stair": build_test_fmu(d, "stair", STAIR_C, STAIR_XML),
+        "feedthrough": build_test_fmu(d, "feedthrough", FEEDTHROUGH_C, FEEDTHROUGH_XML),
+    }
 
 
 def stair_system(fmus, extra: str = "", record_every: int = 1):
@@ -105,34 +108,63 @@ def test_start_value_of_an_output_with_initial_exact(fmus):
     t, counter = run.recorder["time_s"], run.recorder["stair.counter"]
     np.testing.assert_array_equal(t, np.arange(25) * H)  # 4 + floor(t) reaches 10 at t = 6 s
     np.testing.assert_array_equal(counter, 4 + np.floor(t))
-    theirs = simulate_fmu(str(fmus["stair"]), stop_time=12.0, output_interval=H, output=["counter"],
-                          start_values={"counter": 4})
+    theirs = simulate_fmu(
+        str(fmus["stair"]), stop_time=12.0, output_interval=H, output=["counter"], start_values={"counter": 4}
+    )
     np.testing.assert_array_equal(theirs["time"], t)
     np.testing.assert_array_equal(theirs["counter"], counter)
 
 
-@pytest.mark.parametrize("table,key,value,message", [
-    # parameters: the model registry checks names and declared ranges when the system is built
-    ("parameters", "gain", 0.3, "must be a number in [0.5, 1] (the declared range of FMU 'feedthrough')"),
-    ("parameters", "gain", 1.5, "must be a number in [0.5, 1] (the declared range of FMU 'feedthrough')"),
-    ("parameters", "gain", "0.6", "must be a number in [0.5, 1] (the declared range of FMU 'feedthrough')"),
-    ("parameters", "real_in", 1.0, "not a parameter of FMU 'feedthrough'; parameters: ['gain']"),
-    # start values: the FMU component checks names, types and declared ranges
-    ("start", "gain", 0.6, "a parameter of FMU 'feedthrough': give it under parameters"),
-    ("start", "int_in", 101, "outside the declared range of Integer input of FMU 'feedthrough': min = -100, max = 100"),
-    ("start", "int_in", 1.5, "an integer (Integer input of FMU 'feedthrough')"),
-    ("start", "bool_in", 1, "true or false (Boolean input of FMU 'feedthrough')"),
-    ("start", "string_in", 3, "a string (String input of FMU 'feedthrough')"),
-    ("start", "enum_in", "Four", "one of the items 'One' (1), 'Two' (2), 'Three' (3) (Enumeration input of FMU "
-                                 "'feedthrough', type 'Option')"),
-    ("start", "enum_in", 4, "one of the items 'One' (1), 'Two' (2), 'Three' (3) (Enumeration input of FMU "
-                            "'feedthrough', type 'Option')"),
-    ("start", "real_out", 1.0, "output of FMU 'feedthrough' with initial = 'calculated': FMI 2.0 lets a master set "
-                               "only inputs and variables with initial = 'exact' or 'approx'; those are: bool_in, "
-                               "enum_in, int_in, real_in, string_in"),
-    ("start", "nope", 1.0, "not a variable of FMU 'feedthrough'; variables that take a start value: bool_in, enum_in, "
-                           "int_in, real_in, string_in"),
-])
+@pytest.mark.parametrize(
+    "table,key,value,message",
+    [
+        # parameters: the model registry checks names and declared ranges when the system is built
+        ("parameters", "gain", 0.3, "must be a number in [0.5, 1] (the declared range of FMU 'feedthrough')"),
+        ("parameters", "gain", 1.5, "must be a number in [0.5, 1] (the declared range of FMU 'feedthrough')"),
+        ("parameters", "gain", "0.6", "must be a number in [0.5, 1] (the declared range of FMU 'feedthrough')"),
+        ("parameters", "real_in", 1.0, "not a parameter of FMU 'feedthrough'; parameters: ['gain']"),
+        # start values: the FMU component checks names, types and declared ranges
+        ("start", "gain", 0.6, "a parameter of FMU 'feedthrough': give it under parameters"),
+        (
+            "start",
+            "int_in",
+            101,
+            "outside the declared range of Integer input of FMU 'feedthrough': min = -100, max = 100",
+        ),
+        ("start", "int_in", 1.5, "an integer (Integer input of FMU 'feedthrough')"),
+        ("start", "bool_in", 1, "true or false (Boolean input of FMU 'feedthrough')"),
+        ("start", "string_in", 3, "a string (String input of FMU 'feedthrough')"),
+        (
+            "start",
+            "enum_in",
+            "Four",
+            "one of the items 'One' (1), 'Two' (2), 'Three' (3) (Enumeration input of FMU "
+            "'feedthrough', type 'Option')",
+        ),
+        (
+            "start",
+            "enum_in",
+            4,
+            "one of the items 'One' (1), 'Two' (2), 'Three' (3) (Enumeration input of FMU "
+            "'feedthrough', type 'Option')",
+        ),
+        (
+            "start",
+            "real_out",
+            1.0,
+            "output of FMU 'feedthrough' with initial = 'calculated': FMI 2.0 lets a master set "
+            "only inputs and variables with initial = 'exact' or 'approx'; those are: bool_in, "
+            "enum_in, int_in, real_in, string_in",
+        ),
+        (
+            "start",
+            "nope",
+            1.0,
+            "not a variable of FMU 'feedthrough'; variables that take a start value: bool_in, enum_in, "
+            "int_in, real_in, string_in",
+        ),
+    ],
+)
 def test_values_are_checked_against_the_declared_type_and_range(fmus, table, key, value, message):
     toml_value = str(value).lower() if isinstance(value, bool) else f'"{value}"' if isinstance(value, str) else value
     path = fmus["dir"] / "bad.toml"
@@ -160,29 +192,44 @@ delayed = true
 
 def test_the_fmu_component_checks_parameters_too(fmus):
     path = fmus["feedthrough"]
-    for value, message in ((True, "a number (Real parameter of FMU 'feedthrough')"),
-                           (float("nan"), "a finite number (Real parameter of FMU 'feedthrough')")):
+    for value, message in (
+        (True, "a number (Real parameter of FMU 'feedthrough')"),
+        (float("nan"), "a finite number (Real parameter of FMU 'feedthrough')"),
+    ):
         with pytest.raises(ConfigError) as err:
             FmuComponent("ft", path, {"gain": value})
         assert str(err.value) == f"{path}: gain = {value!r}: {message}"
     with pytest.raises(ConfigError) as err:
         FmuComponent("ft", path, {"real_in": 1.0})
-    assert str(err.value) == (f"{path}: real_in = 1.0: input of FMU 'feedthrough', not a parameter (give its value "
-                              "under start); parameters: gain")
+    assert str(err.value) == (
+        f"{path}: real_in = 1.0: input of FMU 'feedthrough', not a parameter (give its value "
+        "under start); parameters: gain"
+    )
 
 
 def test_accepted_values_keep_their_types(fmus):
-    c = FmuComponent("ft", fmus["feedthrough"], {"gain": 1}, start={
-        "enum_in": "Two", "int_in": -100, "bool_in": True, "string_in": "naïve", "real_in": 2})
+    c = FmuComponent(
+        "ft",
+        fmus["feedthrough"],
+        {"gain": 1},
+        start={"enum_in": "Two", "int_in": -100, "bool_in": True, "string_in": "naïve", "real_in": 2},
+    )
     assert c.parameters == {"gain": 1.0} and type(c.parameters["gain"]) is float
     assert c.start_values == {"enum_in": 2, "int_in": -100, "bool_in": True, "string_in": "naïve", "real_in": 2.0}
     c.initialize(0.0)
-    assert c.get_outputs() == {"real_out": 2.0, "real_in_at_init": 2.0, "int_out": -100, "enum_out": 2,
-                               "bool_out": True, "string_out": "naïve"}
+    assert c.get_outputs() == {
+        "real_out": 2.0,
+        "real_in_at_init": 2.0,
+        "int_out": -100,
+        "enum_out": 2,
+        "bool_out": True,
+        "string_out": "naïve",
+    }
     c.terminate()
 
 
 # ----------------------------------------------------------------------------- every type, connected
+
 
 def real(k):
     return 0.5 * k - 3.0
@@ -205,9 +252,17 @@ class Source(Component):
 
     def __init__(self, name="src"):
         super().__init__(name)
-        self.description = ComponentDescription("source", (), (
-            Port("real", "1"), Port("count", "1", type="Integer"), Port("flag", "1", type="Boolean"),
-            Port("option", "1", type="Enumeration", declared_type="Option")), feedthrough=frozenset())
+        self.description = ComponentDescription(
+            "source",
+            (),
+            (
+                Port("real", "1"),
+                Port("count", "1", type="Integer"),
+                Port("flag", "1", type="Boolean"),
+                Port("option", "1", type="Enumeration", declared_type="Option"),
+            ),
+            feedthrough=frozenset(),
+        )
         self.k = 0
 
     def initialize(self, t0):
@@ -249,7 +304,7 @@ def test_every_type_connects_records_and_matches_fmpy(fmus, tmp_path):
     np.testing.assert_array_equal(ours["a.bool_out"], flag(k))
     np.testing.assert_array_equal(ours["a.enum_out"], option(k))
     np.testing.assert_array_equal(ours["b.real_out"], 0.5 * 0.75 * real(k))
-    for i, o in OUTS.items():
+    for o in OUTS.values():
         if o != "real_out":
             np.testing.assert_array_equal(ours[f"b.{o}"], ours[f"a.{o}"])
     # inputs at t0 were set in initialisation mode, in order: a saw src.real(0), b saw a.real_out(0)
@@ -263,11 +318,18 @@ def test_every_type_connects_records_and_matches_fmpy(fmus, tmp_path):
         rows = list(csv.reader(f))
     assert rows[0] == text.columns and rows[1] == ["0", "hello, wörld", "hello, wörld"] and rows[-1][0] == "6"
 
-    signals = np.array([(kk * H, real(kk), count(kk), flag(kk), option(kk)) for kk in k],
-                       dtype=[("time", float), ("real_in", float), ("int_in", np.int32), ("bool_in", np.bool_),
-                              ("enum_in", np.int32)])
-    theirs = simulate_fmu(str(fmus["feedthrough"]), stop_time=n * H, output_interval=H, input=signals,
-                          start_values={"string_in": "hello, wörld"}, output=[*OUTS.values(), "real_in_at_init"])
+    signals = np.array(
+        [(kk * H, real(kk), count(kk), flag(kk), option(kk)) for kk in k],
+        dtype=[("time", float), ("real_in", float), ("int_in", np.int32), ("bool_in", np.bool_), ("enum_in", np.int32)],
+    )
+    theirs = simulate_fmu(
+        str(fmus["feedthrough"]),
+        stop_time=n * H,
+        output_interval=H,
+        input=signals,
+        start_values={"string_in": "hello, wörld"},
+        output=[*OUTS.values(), "real_in_at_init"],
+    )
     np.testing.assert_array_equal(theirs["time"], ours["time_s"])
     np.testing.assert_array_equal(theirs["real_in_at_init"], ours["a.real_in_at_init"])
     for o in OUTS.values():  # read after initialisation: equal; then fmpy reads before it sets the new inputs
@@ -279,21 +341,33 @@ def test_real_to_integer_needs_a_declared_conversion(fmus):
     a = FmuComponent("a", fmus["feedthrough"])
     with pytest.raises(ConnectionError_) as err:
         System([Source(), a], [Connection("src.real", "a.int_in")])
-    assert str(err.value) == ('connection src.real -> a.int_in: type mismatch: \'src.real\' is Real, \'a.int_in\' is '
-                              'Integer; a Real value would be truncated; declare how to convert it on the connection: '
-                              'conversion = "round" (or "floor", "ceil", "truncate")')
-    with pytest.raises(ConnectionError_, match=r"'src.real' is Real, 'a.bool_in' is Boolean; declare conversion = "
-                                               r"\"nonzero\""):
+    assert str(err.value) == (
+        "connection src.real -> a.int_in: type mismatch: 'src.real' is Real, 'a.int_in' is "
+        "Integer; a Real value would be truncated; declare how to convert it on the connection: "
+        'conversion = "round" (or "floor", "ceil", "truncate")'
+    )
+    with pytest.raises(
+        ConnectionError_,
+        match=r"'src.real' is Real, 'a.bool_in' is Boolean; declare conversion = "
+        r"\"nonzero\"",
+    ):
         System([Source(), a], [Connection("src.real", "a.bool_in")])
-    with pytest.raises(ConnectionError_, match=r"conversion = 'round' converts Real to Integer; 'src.count' is "
-                                               r"Integer, 'a.int_in' is Integer"):
+    with pytest.raises(
+        ConnectionError_,
+        match=r"conversion = 'round' converts Real to Integer; 'src.count' is "
+        r"Integer, 'a.int_in' is Integer",
+    ):
         System([Source(), a], [Connection("src.count", "a.int_in", conversion="round")])
-    with pytest.raises(ConnectionError_, match=r"type mismatch: 'a.string_out' is String, 'a.real_in' is Real; "
-                                               r"no conversion from String to Real"):
+    with pytest.raises(
+        ConnectionError_,
+        match=r"type mismatch: 'a.string_out' is String, 'a.real_in' is Real; "
+        r"no conversion from String to Real",
+    ):
         System([a], [Connection("a.string_out", "a.real_in", delayed=True)])
     # Integer -> Real needs none; Real -> Integer with round: nearest, halves away from zero
-    system = System([Source(), a], [Connection("src.count", "a.real_in"),
-                                    Connection("src.real", "a.int_in", conversion="round")])
+    system = System(
+        [Source(), a], [Connection("src.count", "a.real_in"), Connection("src.real", "a.int_in", conversion="round")]
+    )
     master = Master(system, H)
     master.initialize(0.0)
     master.run(8)
@@ -307,11 +381,15 @@ def test_enumerations_of_different_types_do_not_connect(fmus):
     class Other(Source):
         def __init__(self):
             super().__init__("other")
-            self.description = ComponentDescription("other", (), (
-                Port("option", "1", type="Enumeration", declared_type="Colour"),), feedthrough=frozenset())
+            self.description = ComponentDescription(
+                "other", (), (Port("option", "1", type="Enumeration", declared_type="Colour"),), feedthrough=frozenset()
+            )
 
-    with pytest.raises(ConnectionError_, match=r"enumeration mismatch: 'other.option' is of type 'Colour', "
-                                               r"'a.enum_in' of type 'Option'"):
+    with pytest.raises(
+        ConnectionError_,
+        match=r"enumeration mismatch: 'other.option' is of type 'Colour', "
+        r"'a.enum_in' of type 'Option'",
+    ):
         System([Other(), FmuComponent("a", fmus["feedthrough"])], [Connection("other.option", "a.enum_in")])
 
 
@@ -322,8 +400,11 @@ def test_integer_input_refuses_a_fraction_set_directly(fmus):
     a.initialize(0.0)
     with pytest.raises(ComponentError, match=r"set_inputs: Integer input 'int_in' got 1.48, needs an integral value"):
         a.set_inputs({"int_in": 1.48})
-    with pytest.raises(ComponentError, match=r"set_inputs: Enumeration input 'enum_in' got 7, needs one of the item "
-                                             r"values 1 \(One\), 2 \(Two\), 3 \(Three\)"):
+    with pytest.raises(
+        ComponentError,
+        match=r"set_inputs: Enumeration input 'enum_in' got 7, needs one of the item "
+        r"values 1 \(One\), 2 \(Two\), 3 \(Three\)",
+    ):
         a.set_inputs({"enum_in": 7})
     a.set_inputs({"int_in": 5.0, "bool_in": 1, "string_in": "x"})
     assert a.get_outputs()["int_out"] == 5 and a.get_outputs()["string_out"] == "x"
@@ -332,7 +413,8 @@ def test_integer_input_refuses_a_fraction_set_directly(fmus):
 
 def test_start_values_are_for_fmu_components(tmp_path):
     path = tmp_path / "py.toml"
-    path.write_text("""
+    path.write_text(
+        """
 [system]
 name = "py"
 description = "a python model with start values"
@@ -346,9 +428,13 @@ model = "spring_human"
 start = { pos_x_m = 1.0 }
 
 connections = []
-""".replace("connections = []\n", "").replace("[system]", "connections = []\n\n[system]"))
-    with pytest.raises(ConfigError, match=r"components.human.start.*start values are for FMU components "
-                                          r"\(kind = 'fmu'\); use parameters"):
+""".replace("connections = []\n", "").replace("[system]", "connections = []\n\n[system]")
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"components.human.start.*start values are for FMU components "
+        r"\(kind = 'fmu'\); use parameters",
+    ):
         load_system(path)
 
 
@@ -356,7 +442,8 @@ def test_simulate_writes_string_signals_into_the_run_folder(fmus, tmp_path):
     from wpl_mbd.cli import main
 
     path = fmus["dir"] / "strings.toml"
-    path.write_text(f"""
+    path.write_text(
+        f"""
 [system]
 name = "strings"
 description = "a String start value fed through to a String output"
@@ -367,7 +454,8 @@ stop_time_s = 1.0
 kind = "fmu"
 model = "feedthrough.fmu"
 start = {{ string_in = "hello, wörld" }}
-""".replace("[system]", "connections = []\n\n[system]"))
+""".replace("[system]", "connections = []\n\n[system]")
+    )
     out = tmp_path / "run"
     assert main(["simulate", str(path), "--out", str(out), "--no-progress"]) == 0
     with open(out / "timeseries-text.csv", newline="", encoding="utf-8") as f:

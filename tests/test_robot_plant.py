@@ -19,7 +19,6 @@ import dartpy as dart
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
-
 from test_dart_sawyer import UrdfChain
 
 from wpl_mbd.components.dart_log import DartWarnings
@@ -60,8 +59,13 @@ def position(out):
 
 
 def payload(mass, com_z, ixx=0.0, izz=0.0):
-    return {"payload_mass_kg": mass, "payload_com_z_m": com_z, "payload_inertia_xx_kg_m2": ixx,
-            "payload_inertia_yy_kg_m2": ixx, "payload_inertia_zz_kg_m2": izz}
+    return {
+        "payload_mass_kg": mass,
+        "payload_com_z_m": com_z,
+        "payload_inertia_xx_kg_m2": ixx,
+        "payload_inertia_yy_kg_m2": ixx,
+        "payload_inertia_zz_kg_m2": izz,
+    }
 
 
 # -- the ideal preset is the component as it was, to rounding ------------------------------
@@ -83,10 +87,15 @@ def test_ideal_preset_reproduces_the_trajectory_recorded_on_main_to_rounding(cas
     got = json.loads(json.dumps(trajectory({**CASES[case], **extra})))  # the file's form: keys are strings
     assert sorted(got["outputs"]) == sorted(reference["outputs"])
     np.testing.assert_allclose(_hex_floats(got["outputs"]), _hex_floats(reference["outputs"]), rtol=0, atol=OUTPUT_ATOL)
-    np.testing.assert_allclose(_hex_floats(got["last_torque"]), _hex_floats(reference["last_torque"]),
-                               rtol=0, atol=TORQUE_ATOL_N_M)
-    np.testing.assert_allclose([float.fromhex(v) for v in got["max_abs_torque"]],
-                               [float.fromhex(v) for v in reference["max_abs_torque"]], rtol=0, atol=TORQUE_ATOL_N_M)
+    np.testing.assert_allclose(
+        _hex_floats(got["last_torque"]), _hex_floats(reference["last_torque"]), rtol=0, atol=TORQUE_ATOL_N_M
+    )
+    np.testing.assert_allclose(
+        [float.fromhex(v) for v in got["max_abs_torque"]],
+        [float.fromhex(v) for v in reference["max_abs_torque"]],
+        rtol=0,
+        atol=TORQUE_ATOL_N_M,
+    )
     assert got["saturated_steps"] == reference["saturated_steps"] > 0
     # every communication step, not only the kept samples (outputs, then the 7 torques)
     n_out = len(DartSawyer.description.output_names)
@@ -118,10 +127,14 @@ def test_plant_masses_are_the_model_with_the_scale_errors_and_the_payload():
     scales.update({f"inertia_scale_{link}": 1.5 - 0.05 * i for i, link in enumerate(LINKS)})
     r = make(**scales, **payload(0.5, 0.0452, 9.15e-4, 2.33e-4), payload_com_x_m=0.01)
     for i, link in enumerate(LINKS):
-        chain.links[link] = dict(chain.links[link], mass=chain.links[link]["mass"] * (1.0 + 0.05 * (i + 1)),
-                                 inertia=chain.links[link]["inertia"] * (1.5 - 0.05 * i))
-    chain.links["right_hand"] = dict(mass=0.5 + 1e-8, com=np.array([0.01, 0.0, 0.0452]), rot=np.eye(3),
-                                     inertia=np.diag([9.15e-4, 9.15e-4, 2.33e-4]))
+        chain.links[link] = dict(
+            chain.links[link],
+            mass=chain.links[link]["mass"] * (1.0 + 0.05 * (i + 1)),
+            inertia=chain.links[link]["inertia"] * (1.5 - 0.05 * i),
+        )
+    chain.links["right_hand"] = dict(
+        mass=0.5 + 1e-8, com=np.array([0.01, 0.0, 0.0452]), rot=np.eye(3), inertia=np.diag([9.15e-4, 9.15e-4, 2.33e-4])
+    )
     q = r.q
     np.testing.assert_allclose(r.mass_matrix(), chain.mass_matrix(q), rtol=0, atol=1e-6)
     np.testing.assert_allclose(r.gravity(), chain.gravity(q), rtol=0, atol=1e-6)
@@ -135,8 +148,13 @@ def test_plant_masses_are_the_model_with_the_scale_errors_and_the_payload():
 @pytest.mark.parametrize("mode, kz", [("compliant", 5000.0), ("tracking", 2000.0)])
 def test_unmodelled_payload_sags_the_hand_by_mg_over_kz(mode, kz):
     m = REAL["payload_mass_kg"]
-    r = make(mode=mode, stiffness_xy_N_per_m=500.0, damping_xy_N_s_per_m=60.0, stiffness_z_N_per_m=kz,
-             **payload(m, 0.0452, 9.15e-4, 2.33e-4))
+    r = make(
+        mode=mode,
+        stiffness_xy_N_per_m=500.0,
+        damping_xy_N_s_per_m=60.0,
+        stiffness_z_N_per_m=kz,
+        **payload(m, 0.0452, 9.15e-4, 2.33e-4),
+    )
     pos = position(hold(r, 1.5, ref_pos_x_m=0.0, ref_pos_y_m=0.5, ref_pos_z_m=0.0)) - [0.0, 0.5, 0.0]
     sag = m * G / kz  # 0.98 mm at K_z = 5000 N/m
     assert pos[2] == pytest.approx(-sag, rel=0.01)
@@ -184,12 +202,24 @@ def test_coulomb_friction_holds_the_hand_below_the_breakaway_force(chain, angle_
     balance with the push) and the hand stays put; without friction it would move at F / K_v."""
     u = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)), 0.0])
     kv = 60.0
-    r = make(mode="compliant", stiffness_xy_N_per_m=0.0, damping_xy_N_s_per_m=kv,
-             friction_velocity_scale_rad_per_s=V_EPS, **COULOMB)
+    r = make(
+        mode="compliant",
+        stiffness_xy_N_per_m=0.0,
+        damping_xy_N_s_per_m=kv,
+        friction_velocity_scale_rad_per_s=V_EPS,
+        **COULOMB,
+    )
     f_break, ratios = breakaway(chain, r.q, u)
     force = 0.8 * f_break * u
-    r.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0,
-                  "ext_force_x_N": force[0], "ext_force_y_N": force[1]})
+    r.set_inputs(
+        {
+            "ref_pos_x_m": 0.0,
+            "ref_pos_y_m": 0.5,
+            "ref_pos_z_m": 0.0,
+            "ext_force_x_N": force[0],
+            "ext_force_y_N": force[1],
+        }
+    )
     peak = np.zeros(7)
     for _ in range(1000):
         r.do_step(r.t, H)
@@ -202,14 +232,26 @@ def test_coulomb_friction_holds_the_hand_below_the_breakaway_force(chain, angle_
 @pytest.mark.parametrize("angle_deg", [0, 45, 135])
 def test_above_the_breakaway_force_the_predicted_joint_slips_first(chain, angle_deg):
     u = np.array([math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)), 0.0])
-    r = make(mode="compliant", stiffness_xy_N_per_m=0.0, damping_xy_N_s_per_m=60.0,
-             friction_velocity_scale_rad_per_s=V_EPS, **COULOMB)
+    r = make(
+        mode="compliant",
+        stiffness_xy_N_per_m=0.0,
+        damping_xy_N_s_per_m=60.0,
+        friction_velocity_scale_rad_per_s=V_EPS,
+        **COULOMB,
+    )
     f_break, ratios = breakaway(chain, r.q, u)
     slipping = np.flatnonzero(1.1 * f_break * ratios > 1.0)
     assert slipping.tolist() == [int(np.argmax(ratios))]  # one joint beyond its friction at 1.1 F_break
     force = 1.1 * f_break * u
-    r.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0,
-                  "ext_force_x_N": force[0], "ext_force_y_N": force[1]})
+    r.set_inputs(
+        {
+            "ref_pos_x_m": 0.0,
+            "ref_pos_y_m": 0.5,
+            "ref_pos_z_m": 0.0,
+            "ext_force_x_N": force[0],
+            "ext_force_y_N": force[1],
+        }
+    )
     first = None
     for _ in range(1000):
         r.do_step(r.t, H)
@@ -249,8 +291,9 @@ def test_smooth_friction_is_integrated_implicitly_and_only_dissipates(chain):
         if k % 6:
             continue
         jv = chain.point_jacobian(q, "right_hand", np.zeros(3))[0]
-        recovered = (chain.mass_matrix(q) @ (r.dq - dq) / H + r.coriolis(q, dq) + chain.gravity(q)
-                     - jv.T @ force - r.last_torque)
+        recovered = (
+            chain.mass_matrix(q) @ (r.dq - dq) / H + r.coriolis(q, dq) + chain.gravity(q) - jv.T @ force - r.last_torque
+        )
         x = dq / v_eps
         secant = np.where(np.abs(x) > 1e-12, coulomb * np.tanh(x) / np.where(x == 0, 1, x) / v_eps, coulomb / v_eps)
         np.testing.assert_allclose(recovered, -(secant + viscous) * r.dq, rtol=0, atol=2e-5)
@@ -316,8 +359,10 @@ def test_torque_delay_moves_the_damping_as_the_sampled_data_model_predicts(chain
     for _ in range(800):
         state = a @ state
         model.append(state[0] + step)
-    fit = least_squares(lambda p: p[0] + np.exp(-p[3] * t) * (p[1] * np.cos(p[4] * t) + p[2] * np.sin(p[4] * t)) - y,
-                        [step, -step, 0.0, sigma, wd])
+    fit = least_squares(
+        lambda p: p[0] + np.exp(-p[3] * t) * (p[1] * np.cos(p[4] * t) + p[2] * np.sin(p[4] * t)) - y,
+        [step, -step, 0.0, sigma, wd],
+    )
     fit_sigma, fit_wd = fit.x[3], fit.x[4]
     assert fit_sigma / math.hypot(fit_sigma, fit_wd) == pytest.approx(zeta, abs=0.01)
     assert fit_sigma == pytest.approx(sigma, rel=0.06)
@@ -348,8 +393,9 @@ def test_torque_noise_is_seeded_white_and_of_the_given_sigma():
     params = {f"torque_noise_sigma_{j}_N_m": s for j, s in zip(JOINTS, sigma)}
     runs = []
     for seed in (3, 3, 4):
-        r = make(mode="compliant", stiffness_xy_N_per_m=500.0, damping_xy_N_s_per_m=60.0, torque_noise_seed=seed,
-                 **params)
+        r = make(
+            mode="compliant", stiffness_xy_N_per_m=500.0, damping_xy_N_s_per_m=60.0, torque_noise_seed=seed, **params
+        )
         r.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0})
         noise = []
         for _ in range(2000):
@@ -367,15 +413,25 @@ def test_torque_noise_is_seeded_white_and_of_the_given_sigma():
 
 
 # -- parameters, system files, studies ----------------------------------------------------
-@pytest.mark.parametrize("key, value, message", [
-    ("plant", "realistic", "plant = 'realistic': must be one of ideal, real"),
-    ("friction_coulomb_right_j2_N_m", -0.5, "friction_coulomb_right_j2_N_m = -0.5: must be a number in [0, 40] N.m"),
-    ("torque_delay_periods", 1.5, "torque_delay_periods = 1.5: must be an integer in [0, 100]"),
-    ("torque_delay_periods", True, "torque_delay_periods = True: must be an integer in [0, 100]"),
-    ("mass_scale_right_l3", float("nan"), "mass_scale_right_l3 = nan: must be a number in [0.5, 2] 1"),
-    ("payload_inertia_zz_kg_m2", 0.5, "payload_inertia_*_kg_m2 = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.5]]: "
-     "must be a physical inertia"),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("plant", "realistic", "plant = 'realistic': must be one of ideal, real"),
+        (
+            "friction_coulomb_right_j2_N_m",
+            -0.5,
+            "friction_coulomb_right_j2_N_m = -0.5: must be a number in [0, 40] N.m",
+        ),
+        ("torque_delay_periods", 1.5, "torque_delay_periods = 1.5: must be an integer in [0, 100]"),
+        ("torque_delay_periods", True, "torque_delay_periods = True: must be an integer in [0, 100]"),
+        ("mass_scale_right_l3", float("nan"), "mass_scale_right_l3 = nan: must be a number in [0.5, 2] 1"),
+        (
+            "payload_inertia_zz_kg_m2",
+            0.5,
+            "payload_inertia_*_kg_m2 = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.5]]: must be a physical inertia",
+        ),
+    ],
+)
 def test_bad_plant_parameter_names_the_parameter_value_and_range(key, value, message):
     with pytest.raises(ConfigError) as info:
         DartSawyer("robot", **{key: value})
@@ -388,25 +444,34 @@ def test_real_preset_values_can_be_overridden_one_by_one():
     assert r.plant.delay_periods == 0 and r.plant.payload_mass_kg == pytest.approx(0.5)
     assert r.parameters["plant"] == "real" and r.parameters["friction_coulomb_right_j0_N_m"] == 2.0
     names = [p.name for p in DartSawyer.description.parameters]
-    assert {"plant", "payload_mass_kg", "friction_viscous_right_j6_N_m_s_per_rad", "inertia_scale_right_l0",
-            "torque_noise_seed"} <= set(names)
+    assert {
+        "plant",
+        "payload_mass_kg",
+        "friction_viscous_right_j6_N_m_s_per_rad",
+        "inertia_scale_right_l0",
+        "torque_noise_seed",
+    } <= set(names)
 
 
 def test_real_robot_system_file_builds_and_its_plant_parameters_take_study_overrides():
-    from wpl_mbd.build import load_system
+    from wpl_mbd.assembly import load_system
 
     root = Path(__file__).resolve().parents[1]
     built = load_system(root / "models" / "systems" / "paper-experiment-real-robot.toml")
     robot = built.system.components["robot"]
     assert robot.parameters["plant"] == "real" and not robot.plant.ideal
     assert robot.plant.payload_mass_kg == pytest.approx(0.5) and robot.plant.delay_periods == 1
-    built = load_system(root / "models" / "systems" / "paper-experiment-real-robot.toml",
-                        overrides={"robot.friction_coulomb_right_j1_N_m": 3.0, "robot.torque_delay_periods": 2})
+    built = load_system(
+        root / "models" / "systems" / "paper-experiment-real-robot.toml",
+        overrides={"robot.friction_coulomb_right_j1_N_m": 3.0, "robot.torque_delay_periods": 2},
+    )
     robot = built.system.components["robot"]
     assert robot.plant.coulomb_N_m[1] == 3.0 and robot.plant.delay_periods == 2
     with pytest.raises(ConfigError, match="components.robot.parameters.torque_delay_periods = -1"):
-        load_system(root / "models" / "systems" / "paper-experiment-real-robot.toml",
-                    overrides={"robot.torque_delay_periods": -1})
+        load_system(
+            root / "models" / "systems" / "paper-experiment-real-robot.toml",
+            overrides={"robot.torque_delay_periods": -1},
+        )
     ideal = load_system(root / "models" / "systems" / "paper-experiment.toml").system.components["robot"]
     assert ideal.parameters["plant"] == "ideal" and ideal.plant.ideal
 
@@ -435,8 +500,11 @@ def test_dart_warnings_are_counted_and_other_text_is_passed_on(capfd):
 def test_a_nan_force_into_dart_is_an_error_naming_the_input_not_a_stream_of_warnings(capfd):
     r = make(mode="compliant", stiffness_xy_N_per_m=500.0, damping_xy_N_s_per_m=60.0)
     r.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0, "ext_force_y_N": float("nan")})
-    with pytest.raises(ComponentError, match=r"component 'robot' at t = 0 s: .*not finite.*non-finite "
-                                             r"inputs: ext_force_y_N = nan"):
+    with pytest.raises(
+        ComponentError,
+        match=r"component 'robot' at t = 0 s: .*not finite.*non-finite "
+        r"inputs: ext_force_y_N = nan",
+    ):
         r.do_step(0.0, 0.01)
     r.terminate()
     err = capfd.readouterr().err
@@ -452,6 +520,9 @@ def test_a_nan_force_into_dart_is_an_error_naming_the_input_not_a_stream_of_warn
 def test_a_nan_measured_force_in_tracking_mode_stops_at_the_law():
     r = make(mode="tracking")
     r.set_inputs({"ref_pos_x_m": 0.0, "ref_pos_y_m": 0.5, "ref_pos_z_m": 0.0, "meas_force_x_N": float("inf")})
-    with pytest.raises(ComponentError, match=r"control law torque is not finite .*non-finite inputs: "
-                                             r"meas_force_x_N = inf"):
+    with pytest.raises(
+        ComponentError,
+        match=r"control law torque is not finite .*non-finite inputs: "
+        r"meas_force_x_N = inf",
+    ):
         r.do_step(0.0, H)

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wpl_mbd.build import run_method
+from wpl_mbd.assembly import run_method
 from wpl_mbd.cli import main
 from wpl_mbd.config import load_scenario, models_dir
 from wpl_mbd.errors import OutputError
 from wpl_mbd.reproduce import method_metrics
-from wpl_mbd.runs import RunFolder, deferred_interrupts, Interrupted, read_timeseries
+from wpl_mbd.runs import Interrupted, RunFolder, deferred_interrupts, read_timeseries
 from wpl_mbd.runs.stream import MAX_ROWS, TimeseriesWriter
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,16 +32,35 @@ def long_scenario(tmp_path_factory):
     text = (models_dir() / "paper-sim.toml").read_text()
     assert "iterations = 8\n" in text and "iteration_timeout_s = 600.0" in text
     path = tmp_path_factory.mktemp("long") / "long.toml"
-    path.write_text(text.replace("iterations = 8\n", "iterations = 1000\n")
-                    .replace("iteration_timeout_s = 600.0", "iteration_timeout_s = 60.0"))
+    path.write_text(
+        text.replace("iterations = 8\n", "iterations = 1000\n").replace(
+            "iteration_timeout_s = 600.0", "iteration_timeout_s = 60.0"
+        )
+    )
     return path
 
 
 def _start(scenario: Path, out: Path, **kw) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "wpl_mbd.cli", "simulate", str(scenario), "--method", "proposed",
-                             "--out", str(out), "--no-progress"], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wpl_mbd.cli",
+            "simulate",
+            str(scenario),
+            "--method",
+            "proposed",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def _wait_for_iterations(proc: subprocess.Popen, out: Path, n: int) -> None:
@@ -69,7 +88,7 @@ def _check_record_against_reference(out: Path, scenario_path: Path) -> tuple[int
     ref, ref_metrics = _reference(scenario_path, k + 2)
     assert columns == ref.recorder.columns
     assert 0 < len(rows) < len(ref.recorder)
-    np.testing.assert_array_equal(rows, ref.recorder.as_array()[:len(rows)])  # exact: the text round-trips
+    np.testing.assert_array_equal(rows, ref.recorder.as_array()[: len(rows)])  # exact: the text round-trips
     assert [r["iteration"] for r in records] == list(range(1, k + 1))
     for r, ref_r in zip(records, ref.records):
         assert r["t_end_s"] == ref_r.t_end_s and r["force_function_N"] == ref_r.summary.force_function_N
@@ -127,17 +146,45 @@ def test_sigkill_leaves_a_readable_record_that_report_marks_unfinished(long_scen
     m = metrics["methods"]["proposed"]
     assert m["iterations"] == expected and m["error"].startswith("unfinished")
     # a new run into that folder is refused (it holds the killed run's files) unless --overwrite
-    assert main(["simulate", str(long_scenario), "--method", "proposed", "--out", str(out), "--iterations", "2",
-                 "--no-progress"]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                str(long_scenario),
+                "--method",
+                "proposed",
+                "--out",
+                str(out),
+                "--iterations",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "status running when its process ended" in capsys.readouterr().err
 
 
 def test_report_of_a_system_run_rewrites_nothing_it_recorded(tmp_path):
     out = tmp_path / "out"
-    assert main(["simulate", str(models_dir() / "systems" / "paper-sim-python.toml"), "--out", str(out),
-                 "--iterations", "2", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(models_dir() / "systems" / "paper-sim-python.toml"),
+                "--out",
+                str(out),
+                "--iterations",
+                "2",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     recorded = {p.name: p.read_bytes() for p in out.iterdir() if p.suffix in (".csv", ".jsonl", ".json", ".md")}
-    assert {"timeseries-proposed.csv", "iterations-proposed.jsonl", "metrics.json", "table2-periods.md"} <= set(recorded)
+    assert {"timeseries-proposed.csv", "iterations-proposed.jsonl", "metrics.json", "table2-periods.md"} <= set(
+        recorded
+    )
     assert main(["report", str(out)]) == 0
     for name, data in recorded.items():
         if name != "run.json":
@@ -184,11 +231,13 @@ def test_out_that_is_a_file_is_one_line_before_any_work(tmp_path, capsys):
     afile = tmp_path / "taken"
     afile.write_text("x")
     scenario = str(models_dir() / "paper-sim.toml")
-    cases = [["simulate", scenario, "--method", "adam", "--out", str(afile)],
-             ["reproduce", "paper-sim", "--out", str(afile)],
-             ["build-fmus", "spring_human", "--out", str(afile)],
-             ["export-ssp", str(models_dir() / "systems" / "human-sensor-fmu.toml"), "--out", str(tmp_path)],
-             ["export-ssp", str(models_dir() / "systems" / "human-sensor-fmu.toml"), "--out", str(afile / "x.ssp")]]
+    cases = [
+        ["simulate", scenario, "--method", "adam", "--out", str(afile)],
+        ["reproduce", "paper-sim", "--out", str(afile)],
+        ["build-fmus", "spring_human", "--out", str(afile)],
+        ["export-ssp", str(models_dir() / "systems" / "human-sensor-fmu.toml"), "--out", str(tmp_path)],
+        ["export-ssp", str(models_dir() / "systems" / "human-sensor-fmu.toml"), "--out", str(afile / "x.ssp")],
+    ]
     for args in cases:
         assert main(args) == 2, args
         err = capsys.readouterr().err.strip()
@@ -203,12 +252,18 @@ def test_read_only_out_is_one_line_before_any_work(tmp_path, capsys):
     ro.chmod(0o500)
     sensor = str(models_dir() / "systems" / "human-sensor-fmu.toml")
     try:
-        for args, text in ((["simulate", str(models_dir() / "paper-sim.toml"), "--method", "adam", "--out", str(ro)],
-                            "is not writable"),
-                           (["simulate", str(models_dir() / "paper-sim.toml"), "--method", "adam", "--out",
-                             str(ro / "new")], "cannot create output folder"),
-                           (["build-fmus", "spring_human", "--out", str(ro)], "cannot write there"),
-                           (["export-ssp", sensor, "--out", str(ro / "x.ssp")], "cannot write there")):
+        for args, text in (
+            (
+                ["simulate", str(models_dir() / "paper-sim.toml"), "--method", "adam", "--out", str(ro)],
+                "is not writable",
+            ),
+            (
+                ["simulate", str(models_dir() / "paper-sim.toml"), "--method", "adam", "--out", str(ro / "new")],
+                "cannot create output folder",
+            ),
+            (["build-fmus", "spring_human", "--out", str(ro)], "cannot write there"),
+            (["export-ssp", sensor, "--out", str(ro / "x.ssp")], "cannot write there"),
+        ):
             assert main(args) == 2, args
             err = capsys.readouterr().err.strip()
             assert len(err.splitlines()) == 1 and text in err and "Permission denied" in err, err
@@ -246,7 +301,7 @@ def test_a_file_size_limit_mid_run_fails_the_run_with_its_record_whole(tmp_path)
     assert (out / "timeseries-proposed.csv").stat().st_size <= limit
     ref, _ = _reference(models_dir() / "paper-sim.toml", 8)
     assert len(rows) > 0
-    np.testing.assert_array_equal(rows, ref.recorder.as_array()[:len(rows)])
+    np.testing.assert_array_equal(rows, ref.recorder.as_array()[: len(rows)])
     json.loads((out / "metrics.json").read_text())  # small files still fit: a valid metrics.json
 
 
@@ -262,8 +317,17 @@ def test_a_second_interrupt_during_the_final_write_waits_for_the_write(tmp_path,
 
     monkeypatch.setattr(figures, "fig4_paths", interrupted_drawing)
     out = tmp_path / "out"
-    args = ["simulate", str(models_dir() / "paper-sim.toml"), "--method", "proposed", "--out", str(out),
-            "--iterations", "3", "--no-progress"]
+    args = [
+        "simulate",
+        str(models_dir() / "paper-sim.toml"),
+        "--method",
+        "proposed",
+        "--out",
+        str(out),
+        "--iterations",
+        "3",
+        "--no-progress",
+    ]
     assert main(args) == 130
     assert "SIGINT received while writing the results" in capsys.readouterr().err
     for name in ("fig4-paths.png", "fig5a-force-function.png", "fig5b-force-iteration3.png"):

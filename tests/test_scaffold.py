@@ -17,8 +17,11 @@ def project(tmp_path_factory):
     """A copy of the project (package, FMU sources, models, test helpers), as a user's checkout."""
     root = tmp_path_factory.mktemp("project")
     for d in ("wpl_mbd", "fmus", "models"):  # not fmus/build: the copy builds its own FMUs
-        shutil.copytree(ROOT / d, root / d, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", *(
-            ("build",) if d == "fmus" else ())))
+        shutil.copytree(
+            ROOT / d,
+            root / d,
+            ignore=shutil.ignore_patterns("__pycache__", "*.pyc", *(("build",) if d == "fmus" else ())),
+        )
     (root / "tests").mkdir()
     for f in ("conftest.py", "fmu_harness.py"):
         shutil.copy2(ROOT / "tests" / f, root / "tests" / f)
@@ -49,21 +52,33 @@ def test_new_model_builds_validates_runs_and_passes_its_test(project, kind):
         check = cli(project, "fmpy", "validate", str(fmu), check=False)
         assert check.returncode == 0 and check.stdout.strip() == "No problems found.", check.stdout + check.stderr
     else:
-        assert f'("python", "{name}")' in (project / "wpl_mbd" / "build" / "registry.py").read_text()
-    run = cli(project, "wpl_mbd.cli", "simulate", str(system), "--iterations", "2", "--no-progress",
-              "--out", str(project / "results" / name)).stdout
+        assert f'("python", "{name}")' in (project / "wpl_mbd" / "assembly" / "registry.py").read_text()
+    run = cli(
+        project,
+        "wpl_mbd.cli",
+        "simulate",
+        str(system),
+        "--iterations",
+        "2",
+        "--no-progress",
+        "--out",
+        str(project / "results" / name),
+    ).stdout
     assert "proposed  converged" in run and (project / "results" / name / "metrics.json").is_file()
     tested = cli(project, "pytest", "-q", "-p", "no:cacheprovider", str(test))
     assert "3 passed" in tested.stdout
 
 
-@pytest.mark.parametrize("args, message", [
-    (["spring_human"], "a model of that name exists already"),
-    (["Bad-Name"], "must be a lower-case identifier"),
-    (["sensor_copy", "--from", "ft_sensor"], "new-model writes human models"),
-    (["x_human", "--from", "msd_humn"], "not a fmu model; fmu models: ["),
-    (["x_human", "--kind", "python", "--from", "ideal_robot"], "new-model writes human models"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["spring_human"], "a model of that name exists already"),
+        (["Bad-Name"], "must be a lower-case identifier"),
+        (["sensor_copy", "--from", "ft_sensor"], "new-model writes human models"),
+        (["x_human", "--from", "msd_humn"], "not a fmu model; fmu models: ["),
+        (["x_human", "--kind", "python", "--from", "ideal_robot"], "new-model writes human models"),
+    ],
+)
 def test_new_model_refuses_before_writing(project, args, message):
     before = sorted(str(p) for p in project.rglob("*"))
     proc = cli(project, "wpl_mbd.cli", "new-model", *args, check=False)

@@ -4,7 +4,7 @@ the same registry path with the same scenario bindings, and equal forces to roun
 import numpy as np
 import pytest
 
-from wpl_mbd.build import registry, scenario_bindings
+from wpl_mbd.assembly import registry, scenario_bindings
 from wpl_mbd.config import load_scenario, models_dir
 from wpl_mbd.errors import ConfigError
 
@@ -12,8 +12,9 @@ from wpl_mbd.errors import ConfigError
 def test_the_twins_declare_the_same_parameters():
     py = registry.describe("python", "spring_human").parameters
     fmu = registry.describe("fmu", "spring_human").parameters
-    assert sorted((p.name, p.unit, float(p.start), p.min, p.max) for p in py) == \
-           sorted((p.name, p.unit, float(p.start), p.min, p.max) for p in fmu)
+    assert sorted((p.name, p.unit, float(p.start), p.min, p.max) for p in py) == sorted(
+        (p.name, p.unit, float(p.start), p.min, p.max) for p in fmu
+    )
     assert {p.name for p in py} >= {"stiffness_N_per_m", "target_mode", "path_amplitude_m", "plane_z_m"}
 
 
@@ -46,10 +47,13 @@ def test_fmu_and_python_spring_humans_agree(scenario_name, mode):
 
 
 @pytest.mark.parametrize("kind", ["python", "fmu"])
-@pytest.mark.parametrize("given, key, allowed", [
-    ({"stiffness_N_per_m": -1.0}, "stiffness_N_per_m", "must be a number in [0, inf] N/m"),
-    ({"target_mode": 2}, "target_mode", "must be an integer in [0, 1] (the declared range"),
-])
+@pytest.mark.parametrize(
+    "given, key, allowed",
+    [
+        ({"stiffness_N_per_m": -1.0}, "stiffness_N_per_m", "must be a number in [0, inf] N/m"),
+        ({"target_mode": 2}, "target_mode", "must be an integer in [0, 1] (the declared range"),
+    ],
+)
 def test_out_of_range_parameters_are_rejected_when_the_system_is_built(kind, given, key, allowed):
     scenario = load_scenario("paper-sim")
     ctx = registry.BuildContext("sys.toml", models_dir(), scenario)
@@ -63,5 +67,6 @@ def test_the_old_target_spelling_says_what_to_write():
     ctx = registry.BuildContext("sys.toml", models_dir())
     with pytest.raises(ConfigError) as err:
         registry.build_component("human", "python", "spring_human", {"target": "same_x"}, {}, ctx)
-    assert str(err.value).startswith("sys.toml: components.human.parameters.target = 'same_x': renamed to "
-                                     "target_mode (0 = same_x, 1 = nearest)")
+    assert str(err.value).startswith(
+        "sys.toml: components.human.parameters.target = 'same_x': renamed to target_mode (0 = same_x, 1 = nearest)"
+    )

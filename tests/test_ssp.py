@@ -12,15 +12,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from lxml import etree
+from conftest import build_test_fmu
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
+from lxml import etree
 
-from conftest import build_test_fmu
-from wpl_mbd.cosim.ssp import (export_ssp, feedthrough_outputs, index_relation_holds, ssp_experiment,
-                               ssp_parameter_set, validate_ssp)
+from wpl_mbd.assembly import load_system
+from wpl_mbd.cosim.ssp import (
+    export_ssp,
+    feedthrough_outputs,
+    index_relation_holds,
+    ssp_experiment,
+    ssp_parameter_set,
+    validate_ssp,
+)
 from wpl_mbd.errors import ConfigError, WplError
-from wpl_mbd.build import load_system
 
 ROOT = Path(__file__).resolve().parents[1]
 HUMAN_SENSOR = ROOT / "models" / "systems" / "human-sensor-fmu.toml"
@@ -42,7 +48,7 @@ def assert_shifted(built, ours, theirs, exact: bool, skip=()):
     for fmpy_col, our_col in columns:
         if fmpy_col in skip:
             continue
-        got, want = np.asarray(theirs[fmpy_col][:n], float), ours[our_col][1:n + 1]
+        got, want = np.asarray(theirs[fmpy_col][:n], float), ours[our_col][1 : n + 1]
         if exact:
             np.testing.assert_array_equal(got, want, err_msg=fmpy_col)
         else:  # fmpy accumulates its time (tau += h): the FMUs see times ~1e-12 s apart
@@ -53,6 +59,7 @@ def assert_shifted(built, ours, theirs, exact: bool, skip=()):
 
 
 # ----------------------------------------------------------------------------- our FMUs
+
 
 @pytest.fixture(scope="module")
 def human_sensor(tmp_path_factory):
@@ -112,7 +119,7 @@ def test_human_sensor_in_fmpy_equals_our_master_shifted_by_one_row(human_sensor)
     assert np.abs(ours.recorder["sensor.measured_force_y_N"]).max() > 100  # not a trivial run
     # simulate_ssp applies only its parameter_set argument, not the SSD's ParameterBindings
     bare = simulate_ssp(str(path), **ssp_experiment(path))
-    assert np.abs(bare["human.force_y_N"][:n] - ours.recorder["human.force_y_N"][1:n + 1]).max() > 1.0
+    assert np.abs(bare["human.force_y_N"][:n] - ours.recorder["human.force_y_N"][1 : n + 1]).max() > 1.0
 
 
 def test_binary_exact_step_gives_bit_identical_signals(tmp_path):
@@ -335,21 +342,47 @@ def test_third_party_fmu_ssd_types_units_and_parameters(lags):
     ssd = read_ssd(str(path), validate=True)
     elements = {e.name: e for e in ssd.system.elements}
     kinds = {c.name: c.kind for c in elements["b"].connectors}
-    assert kinds == {"u": "input", "hold": "input", "count_in": "input", "y": "output", "s": "output",
-                     "steps": "output", "echo": "output", "high": "output", "T": "parameter", "k": "parameter",
-                     "bias": "parameter", "y0": "parameter", "thr": "parameter", "offset": "parameter",
-                     "negate": "parameter"}
+    assert kinds == {
+        "u": "input",
+        "hold": "input",
+        "count_in": "input",
+        "y": "output",
+        "s": "output",
+        "steps": "output",
+        "echo": "output",
+        "high": "output",
+        "T": "parameter",
+        "k": "parameter",
+        "bias": "parameter",
+        "y0": "parameter",
+        "thr": "parameter",
+        "offset": "parameter",
+        "negate": "parameter",
+    }
     text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
-    for fragment in ('<ssd:Connector name="y" kind="output">\n            <ssc:Real unit="V"/>',
-                     '<ssd:Connector name="k" kind="parameter">\n            <ssc:Real/>',
-                     '<ssd:Connector name="steps" kind="output">\n            <ssc:Integer/>',
-                     '<ssd:Connector name="hold" kind="input">\n            <ssc:Boolean/>',
-                     '<ssv:Boolean value="true"/>', '<ssv:Integer value="3"/>', '<ssv:Real value="0.3" unit="V"/>',
-                     '<ssc:Unit name="V">\n      <ssc:BaseUnit kg="1" m="2" s="-3" A="-1"/>'):
+    for fragment in (
+        '<ssd:Connector name="y" kind="output">\n            <ssc:Real unit="V"/>',
+        '<ssd:Connector name="k" kind="parameter">\n            <ssc:Real/>',
+        '<ssd:Connector name="steps" kind="output">\n            <ssc:Integer/>',
+        '<ssd:Connector name="hold" kind="input">\n            <ssc:Boolean/>',
+        '<ssv:Boolean value="true"/>',
+        '<ssv:Integer value="3"/>',
+        '<ssv:Real value="0.3" unit="V"/>',
+        '<ssc:Unit name="V">\n      <ssc:BaseUnit kg="1" m="2" s="-3" A="-1"/>',
+    ):
         assert fragment in text, fragment
     values = {p.name: p.value for p in ssp_parameter_set(path).parameters}
-    assert values == {"a.T": 0.2, "a.bias": 1.0, "a.thr": 0.4, "b.T": 0.5, "b.k": 2.0, "b.offset": 3,
-                      "c.T": 0.1, "c.y0": 0.3, "c.negate": True}
+    assert values == {
+        "a.T": 0.2,
+        "a.bias": 1.0,
+        "a.thr": 0.4,
+        "b.T": 0.5,
+        "b.k": 2.0,
+        "b.offset": 3,
+        "c.T": 0.1,
+        "c.y0": 0.3,
+        "c.negate": True,
+    }
     assert type(values["c.negate"]) is bool and type(values["b.offset"]) is int
 
 
@@ -367,8 +400,8 @@ def test_third_party_fmu_in_fmpy_equals_our_master_with_the_documented_shift(lag
     # outputs fed through from a connected input: fmpy reads them with the inputs of the step before
     for comp, src in (("b", "a.y"), ("c", "b.y")):
         got = np.asarray(theirs[f"{comp}.s"][:n], float)
-        np.testing.assert_array_equal(got, ours[f"{comp}.y"][1:n + 1] + ours[src][:n])
-        assert np.abs(got - ours[f"{comp}.s"][1:n + 1]).max() > 1e-3
+        np.testing.assert_array_equal(got, ours[f"{comp}.y"][1 : n + 1] + ours[src][:n])
+        assert np.abs(got - ours[f"{comp}.s"][1 : n + 1]).max() > 1e-3
 
 
 def test_all_inputs_lists_unconnected_inputs_which_fmpy_cannot_run(lags, tmp_path):
@@ -391,9 +424,11 @@ def test_delayed_connection_is_kept_as_an_annotation(lags, tmp_path):
     assert not index_relation_holds(delayed)
     path = export_ssp(delayed, tmp_path / "d.ssp")
     text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
-    assert ('<ssd:Connection startElement="b" startConnector="y" endElement="a" endConnector="r">\n'
-            '        <ssd:Annotations>\n          <ssc:Annotation type="org.wpl-mbd.cosim">\n'
-            '            <wpl:Connection delayed="true"/>') in text
+    assert (
+        '<ssd:Connection startElement="b" startConnector="y" endElement="a" endConnector="r">\n'
+        '        <ssd:Annotations>\n          <ssc:Annotation type="org.wpl-mbd.cosim">\n'
+        '            <wpl:Connection delayed="true"/>'
+    ) in text
 
 
 def test_fmpy_prefix_matching_is_caught(lags, tmp_path):
@@ -481,10 +516,16 @@ def test_names_are_identifiers_omsimulator_accepts_with_the_originals_kept(every
     assert elements["ft_a_2"].get("description") == "every output equals its input [wpl-mbd name: 'ft-a']"
     assert elements["ft_a"].get("description") == "every output equals its input"
     assert all(re.fullmatch(OMS_IDENT, n) for n in [root.get("name"), *elements])
-    assert sorted(zipfile.ZipFile(path).namelist()) == ["SystemStructure.ssd", "resources/ft_a.fmu",
-                                                        "resources/ft_a_2.fmu", "resources/stair_1.fmu"]
-    ends = {(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
-            for c in system.iterfind("ssd:Connections/ssd:Connection", ns)}
+    assert sorted(zipfile.ZipFile(path).namelist()) == [
+        "SystemStructure.ssd",
+        "resources/ft_a.fmu",
+        "resources/ft_a_2.fmu",
+        "resources/stair_1.fmu",
+    ]
+    ends = {
+        (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+        for c in system.iterfind("ssd:Connections/ssd:Connection", ns)
+    }
     assert ("stair_1", "counter", "ft_a_2", "int_in") in ends and ("ft_a_2", "string_out", "ft_a", "string_in") in ends
 
 
@@ -493,9 +534,11 @@ def test_the_openmodelica_annotation_names_the_fixed_step_master(every_type):
     text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
     assert 'xmlns:oms="https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"' in text
     # in the system's own annotations (OMSimulator reads the system kind and master there), after its connections
-    assert ('    </ssd:Connections>\n    <ssd:Annotations>\n      <ssc:Annotation type="org.openmodelica">\n'
-            '        <oms:Annotations>\n          <oms:SimulationInformation>\n'
-            '            <oms:FixedStepMaster description="oms-ma" stepSize="0.25"/>\n') in text
+    assert (
+        '    </ssd:Connections>\n    <ssd:Annotations>\n      <ssc:Annotation type="org.openmodelica">\n'
+        "        <oms:Annotations>\n          <oms:SimulationInformation>\n"
+        '            <oms:FixedStepMaster description="oms-ma" stepSize="0.25"/>\n'
+    ) in text
     validate_ssp(path)  # the SSP 1.0 schemas accept it (annotations are open content)
 
 
@@ -505,25 +548,32 @@ def test_connectors_are_typed_for_every_fmi_type_and_start_values_are_bound(ever
     _, built, path = every_type
     text = zipfile.ZipFile(path).read("SystemStructure.ssd").decode()
     compact = re.sub(r">\s+<", "><", text)
-    for fragment in ('<ssd:Connector name="string_out" kind="output"><ssc:String/>',
-                     '<ssd:Connector name="string_in" kind="input"><ssc:String/>',
-                     '<ssd:Connector name="enum_out" kind="output"><ssc:Enumeration name="Option"/>',
-                     '<ssd:Connector name="bool_out" kind="output"><ssc:Boolean/>',
-                     '<ssd:Connector name="counter" kind="output"><ssc:Integer/>',
-                     '<ssd:Enumerations><ssc:Enumeration name="Option"><ssc:Item name="One" value="1"/>'
-                     '<ssc:Item name="Two" value="2"/><ssc:Item name="Three" value="3"/></ssc:Enumeration>',
-                     '<ssv:Parameter name="counter"><ssv:Integer value="4"/>',
-                     '<ssv:Parameter name="gain"><ssv:Real value="0.5"/>',
-                     '<ssv:Parameter name="string_in"><ssv:String value="hello"/>',
-                     '<ssv:Parameter name="enum_in"><ssv:Enumeration value="Two"/>',
-                     '<ssv:Parameter name="bool_in"><ssv:Boolean value="true"/>'):
+    for fragment in (
+        '<ssd:Connector name="string_out" kind="output"><ssc:String/>',
+        '<ssd:Connector name="string_in" kind="input"><ssc:String/>',
+        '<ssd:Connector name="enum_out" kind="output"><ssc:Enumeration name="Option"/>',
+        '<ssd:Connector name="bool_out" kind="output"><ssc:Boolean/>',
+        '<ssd:Connector name="counter" kind="output"><ssc:Integer/>',
+        '<ssd:Enumerations><ssc:Enumeration name="Option"><ssc:Item name="One" value="1"/>'
+        '<ssc:Item name="Two" value="2"/><ssc:Item name="Three" value="3"/></ssc:Enumeration>',
+        '<ssv:Parameter name="counter"><ssv:Integer value="4"/>',
+        '<ssv:Parameter name="gain"><ssv:Real value="0.5"/>',
+        '<ssv:Parameter name="string_in"><ssv:String value="hello"/>',
+        '<ssv:Parameter name="enum_in"><ssv:Enumeration value="Two"/>',
+        '<ssv:Parameter name="bool_in"><ssv:Boolean value="true"/>',
+    ):
         assert fragment in compact, fragment
-    assert 'type=""' not in text and text.count("<ssc:Enumeration ") == 3 + 1  # ft-a.enum_out, ft_a.enum_in/out, the definition
+    assert (
+        'type=""' not in text and text.count("<ssc:Enumeration ") == 3 + 1
+    )  # ft-a.enum_out, ft_a.enum_in/out, the definition
     ssd = read_ssd(str(path), validate=True)  # fmpy opens it
     assert {e.name for e in ssd.system.elements} == {"stair_1", "ft_a_2", "ft_a"}
     # fmpy 0.3 cannot set or get String variables: its parameter set and its simulation refuse them
-    with pytest.raises(WplError, match=r"parameter 'string_in' is of type String: simulate_ssp \(fmpy 0.3\) "
-                                       r"sets Real, Integer, Boolean and Enumeration values only"):
+    with pytest.raises(
+        WplError,
+        match=r"parameter 'string_in' is of type String: simulate_ssp \(fmpy 0.3\) "
+        r"sets Real, Integer, Boolean and Enumeration values only",
+    ):
         ssp_parameter_set(path)
     with pytest.raises(Exception, match="Unsupported type: String"):
         simulate_ssp(str(path), **ssp_experiment(path))
@@ -541,5 +591,5 @@ def test_start_values_bound_in_the_ssd_run_in_fmpy(every_type, tmp_path):
     ours = built.run().recorder
     n = len(theirs)
     assert n == 20  # fmpy: rows at 0, 0.25, ... 4.75 (values after each step)
-    np.testing.assert_array_equal(theirs["stair_1.counter"], ours["stair-1.counter"][1:n + 1])
+    np.testing.assert_array_equal(theirs["stair_1.counter"], ours["stair-1.counter"][1 : n + 1])
     np.testing.assert_array_equal(ours["stair-1.counter"], 4 + np.floor(ours["time_s"]))

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import fmpy
 import pytest
-from fmpy.validation import validate_fmu
-
 from conftest import build_test_fmu
+from fmpy.validation import validate_fmu
 from test_fmu_component import LAG_C, LAG_XML
-from wpl_mbd.build import load_system
-from wpl_mbd.build.budget import DEFAULT_MAX_STEPS, check_budget, scenario_budget, system_budget
+
+from wpl_mbd.assembly import load_system
+from wpl_mbd.assembly.budget import DEFAULT_MAX_STEPS, check_budget, scenario_budget, system_budget
 from wpl_mbd.cli import main
 from wpl_mbd.components.fmu import FmuComponent
 from wpl_mbd.components.fmu_check import check_fmu_file
@@ -25,10 +25,16 @@ from wpl_mbd.errors import BuildError, ComponentError, ConfigError
 from wpl_mbd.fmu_build import compile_shared_library, find_compiler, fmi_include_dir
 
 SIM = (models_dir() / "paper-sim.toml").read_text()
-PYSYS = (models_dir() / "systems" / "paper-sim-python.toml").read_text().replace(
-    '"../paper-sim.toml"', f'"{(models_dir() / "paper-sim.toml").as_posix()}"')
-EXP = (models_dir() / "systems" / "paper-experiment.toml").read_text().replace(
-    '"../paper-experiment.toml"', f'"{(models_dir() / "paper-experiment.toml").as_posix()}"')
+PYSYS = (
+    (models_dir() / "systems" / "paper-sim-python.toml")
+    .read_text()
+    .replace('"../paper-sim.toml"', f'"{(models_dir() / "paper-sim.toml").as_posix()}"')
+)
+EXP = (
+    (models_dir() / "systems" / "paper-experiment.toml")
+    .read_text()
+    .replace('"../paper-experiment.toml"', f'"{(models_dir() / "paper-experiment.toml").as_posix()}"')
+)
 URDF = (models_dir() / "sawyer.urdf").read_text()
 
 
@@ -46,23 +52,54 @@ INTEGER = "must be an integer (e.g. 8), not a TOML {}; strings, booleans and flo
 FINITE = "must be a finite number (inf and nan are not allowed here)"
 
 
-@pytest.mark.parametrize("old,new,key,value,message", [
-    ("step_s = 0.04", 'step_s = "0.04"', "simulation.step_s", "'0.04'", NUMBER.format("string")),
-    ("count = 31", 'count = "8"', "waypoints.count", "'8'", INTEGER.format("string")),
-    ("count = 31", "count = 31.0", "waypoints.count", "31.0", INTEGER.format("float")),
-    ("iterations = 8", "iterations = true", "scenario.iterations", "True", INTEGER.format("boolean")),
-    ("reset_each_iteration = false", 'reset_each_iteration = "no"', "adam.reset_each_iteration", "'no'",
-     "must be true or false, not a TOML string; strings and numbers are not converted"),
-    ("stiffness_N_per_m = 10.0 ", "stiffness_N_per_m = true ", "human.stiffness_N_per_m", "True", NUMBER.format("boolean")),
-    ("speed_m_per_s = 0.05", "speed_m_per_s = inf", "planner.speed_m_per_s", "inf", FINITE),
-    ("threshold_N = 1.0 ", "threshold_N = inf ", "learning.threshold_N", "inf", FINITE),
-    ("iteration_timeout_s = 600.0", "iteration_timeout_s = inf", "simulation.iteration_timeout_s", "inf", FINITE),
-    ("alpha_m = 0.01", "alpha_m = nan", "adam.alpha_m", "nan", FINITE),
-    ("start_m = [-0.7, 0.44, 0.0]", 'start_m = [-0.7, "0.44", 0.0]', "waypoints.start_m.1", "'0.44'", NUMBER.format("string")),
-    ("stiffness_interval_N_per_m = [5.0, 20.0]", "stiffness_interval_N_per_m = [5.0, -inf]",
-     "analysis.stiffness_interval_N_per_m.1", "-inf", FINITE),
-    ('axes = ["x", "y", "z"]', 'axes = "xyz"', "learning.axes", "'xyz'", "must be an array [...], not a TOML string"),
-])
+@pytest.mark.parametrize(
+    "old,new,key,value,message",
+    [
+        ("step_s = 0.04", 'step_s = "0.04"', "simulation.step_s", "'0.04'", NUMBER.format("string")),
+        ("count = 31", 'count = "8"', "waypoints.count", "'8'", INTEGER.format("string")),
+        ("count = 31", "count = 31.0", "waypoints.count", "31.0", INTEGER.format("float")),
+        ("iterations = 8", "iterations = true", "scenario.iterations", "True", INTEGER.format("boolean")),
+        (
+            "reset_each_iteration = false",
+            'reset_each_iteration = "no"',
+            "adam.reset_each_iteration",
+            "'no'",
+            "must be true or false, not a TOML string; strings and numbers are not converted",
+        ),
+        (
+            "stiffness_N_per_m = 10.0 ",
+            "stiffness_N_per_m = true ",
+            "human.stiffness_N_per_m",
+            "True",
+            NUMBER.format("boolean"),
+        ),
+        ("speed_m_per_s = 0.05", "speed_m_per_s = inf", "planner.speed_m_per_s", "inf", FINITE),
+        ("threshold_N = 1.0 ", "threshold_N = inf ", "learning.threshold_N", "inf", FINITE),
+        ("iteration_timeout_s = 600.0", "iteration_timeout_s = inf", "simulation.iteration_timeout_s", "inf", FINITE),
+        ("alpha_m = 0.01", "alpha_m = nan", "adam.alpha_m", "nan", FINITE),
+        (
+            "start_m = [-0.7, 0.44, 0.0]",
+            'start_m = [-0.7, "0.44", 0.0]',
+            "waypoints.start_m.1",
+            "'0.44'",
+            NUMBER.format("string"),
+        ),
+        (
+            "stiffness_interval_N_per_m = [5.0, 20.0]",
+            "stiffness_interval_N_per_m = [5.0, -inf]",
+            "analysis.stiffness_interval_N_per_m.1",
+            "-inf",
+            FINITE,
+        ),
+        (
+            'axes = ["x", "y", "z"]',
+            'axes = "xyz"',
+            "learning.axes",
+            "'xyz'",
+            "must be an array [...], not a TOML string",
+        ),
+    ],
+)
 def test_no_coercion_and_no_inf_nan_in_a_scenario(tmp_path, old, new, key, value, message):
     path = variant(tmp_path, SIM, old, new)
     with pytest.raises(ConfigError) as info:
@@ -79,30 +116,50 @@ def test_degenerate_geometry_is_refused_with_the_figures(tmp_path):
     path = variant(tmp_path, SIM, "end_m = [-0.1, 0.44, 0.0]", "end_m = [-0.7, 0.44, 0.0]")
     with pytest.raises(ConfigError) as info:
         load_scenario(path)
-    assert str(info.value) == (f"{path}: waypoints: start_m = end_m = [-0.7, 0.44, 0.0]: the straight W_0 needs two "
-                               "distinct end points")
+    assert str(info.value) == (
+        f"{path}: waypoints: start_m = end_m = [-0.7, 0.44, 0.0]: the straight W_0 needs two distinct end points"
+    )
     # 0.6 m of W_0 at 0.1 m spacing: 0, 0.1, ..., 0.6 = 7 path points for 31 waypoints; at most 0.6 / 30 = 0.02 m
     path = variant(tmp_path, SIM, "path_point_spacing_m = 0.002", "path_point_spacing_m = 0.1")
     with pytest.raises(ConfigError) as info:
         load_scenario(path)
-    assert str(info.value) == (f"{path}: planner.path_point_spacing_m = 0.1 m gives 7 path points over the 0.6 m of "
-                               "W_0, fewer than waypoints.count = 31; at most 0.02 m")
+    assert str(info.value) == (
+        f"{path}: planner.path_point_spacing_m = 0.1 m gives 7 path points over the 0.6 m of "
+        "W_0, fewer than waypoints.count = 31; at most 0.02 m"
+    )
     # 0.08 s at 0.05 m/s = 4 mm per step, path points 2 mm apart
     path = variant(tmp_path, SIM, "step_s = 0.04", "step_s = 0.08")
-    with pytest.raises(ConfigError, match=r"one step of simulation.step_s = 0.08 s at planner.speed_m_per_s = 0.05 m/s "
-                                          r"moves 0.004 m, more than planner.path_point_spacing_m = 0.002 m"):
+    with pytest.raises(
+        ConfigError,
+        match=r"one step of simulation.step_s = 0.08 s at planner.speed_m_per_s = 0.05 m/s "
+        r"moves 0.004 m, more than planner.path_point_spacing_m = 0.002 m",
+    ):
         load_scenario(path)
 
 
-@pytest.mark.parametrize("old,new,message", [
-    ("amplitude_m = 0.2", "amplitude_m = 1e300", "path.amplitude_m = 1e+300: Input should be less than or equal to 1000"),
-    ("alpha_m = 0.01", "alpha_m = 1e300", "adam.alpha_m = 1e+300: Input should be less than or equal to 1000"),
-    ("start_m = [-0.7, 0.44, 0.0]", "start_m = [-0.7, 0.44]", "waypoints.start_m = [-0.7, 0.44]: has 2 items; it must "
-                                                              "have at least 3"),
-    # 31 waypoints over 0.6 m are 0.02 m apart; 2 pi / 200 = 0.0314 m < 0.04 m
-    ("omega_rad_per_m = 10.471975511965976", "omega_rad_per_m = 200.0", "path.omega_rad_per_m = 200: the path's "
-     "wavelength 2 pi / omega = 0.0314159 m is shorter than two waypoint spacings (0.04 m): 31 waypoints cannot follow it"),
-])
+@pytest.mark.parametrize(
+    "old,new,message",
+    [
+        (
+            "amplitude_m = 0.2",
+            "amplitude_m = 1e300",
+            "path.amplitude_m = 1e+300: Input should be less than or equal to 1000",
+        ),
+        ("alpha_m = 0.01", "alpha_m = 1e300", "adam.alpha_m = 1e+300: Input should be less than or equal to 1000"),
+        (
+            "start_m = [-0.7, 0.44, 0.0]",
+            "start_m = [-0.7, 0.44]",
+            "waypoints.start_m = [-0.7, 0.44]: has 2 items; it must have at least 3",
+        ),
+        # 31 waypoints over 0.6 m are 0.02 m apart; 2 pi / 200 = 0.0314 m < 0.04 m
+        (
+            "omega_rad_per_m = 10.471975511965976",
+            "omega_rad_per_m = 200.0",
+            "path.omega_rad_per_m = 200: the path's "
+            "wavelength 2 pi / omega = 0.0314159 m is shorter than two waypoint spacings (0.04 m): 31 waypoints cannot follow it",
+        ),
+    ],
+)
 def test_huge_values_are_refused_with_their_key(tmp_path, old, new, message):
     path = variant(tmp_path, SIM, old, new)
     with pytest.raises(ConfigError) as info:
@@ -118,11 +175,14 @@ def test_a_name_cannot_leave_results(tmp_path, name):
 
 
 def test_a_plain_name_with_spaces_and_dots_is_fine(tmp_path):
-    assert load_scenario(variant(tmp_path, SIM, 'name = "paper-sim"', 'name = "paper sim v1.2"')).scenario.name == \
-        "paper sim v1.2"
+    assert (
+        load_scenario(variant(tmp_path, SIM, 'name = "paper-sim"', 'name = "paper sim v1.2"')).scenario.name
+        == "paper sim v1.2"
+    )
 
 
 # ------------------------------------------------------------------ files told apart by content
+
 
 def test_file_kinds_and_unreadable_files(tmp_path):
     empty = tmp_path / "empty.toml"
@@ -133,14 +193,18 @@ def test_file_kinds_and_unreadable_files(tmp_path):
     typo = variant(tmp_path, PYSYS, "[system]", "[sytem]", "typo.toml")
     with pytest.raises(ConfigError) as info:
         load_system_file(typo)
-    assert str(info.value) == (f"{typo}: has no [scenario] or [system] table: its top-level keys are ['sytem', "
-                               "'components', 'connections'] (did you mean [system] for [sytem]?); expected a system "
-                               "file ([system], [components.*], [[connections]])")
+    assert str(info.value) == (
+        f"{typo}: has no [scenario] or [system] table: its top-level keys are ['sytem', "
+        "'components', 'connections'] (did you mean [system] for [sytem]?); expected a system "
+        "file ([system], [components.*], [[connections]])"
+    )
     system = models_dir() / "systems" / "paper-sim-python.toml"
     with pytest.raises(ConfigError) as info:
         load_scenario(system)
-    assert str(info.value) == (f"{system}: is a system file (it has a [system] table); run a system file with "
-                               "`wpl-mbd simulate`; expected a scenario file ([scenario], [path], [waypoints], ...)")
+    assert str(info.value) == (
+        f"{system}: is a system file (it has a [system] table); run a system file with "
+        "`wpl-mbd simulate`; expected a scenario file ([scenario], [path], [waypoints], ...)"
+    )
     with pytest.raises(ConfigError) as info:
         load_system_file(models_dir() / "paper-sim.toml")
     assert "is a scenario file (it has a [scenario] table); expected a system file" in str(info.value)
@@ -150,7 +214,9 @@ def test_file_kinds_and_unreadable_files(tmp_path):
         load_scenario(folder)
     assert str(info.value) == f"{folder}: is a directory; expected a TOML file"
     latin1 = tmp_path / "latin1.toml"
-    latin1.write_bytes(b'# line 1\n# caf\xe9\n[scenario]\n')  # "# line 1\n" is bytes 0-8, "# caf" 9-13: 0xe9 at offset 14, line 2
+    latin1.write_bytes(
+        b"# line 1\n# caf\xe9\n[scenario]\n"
+    )  # "# line 1\n" is bytes 0-8, "# caf" 9-13: 0xe9 at offset 14, line 2
     with pytest.raises(ConfigError) as info:
         load_scenario(latin1)
     assert str(info.value) == f"{latin1}: not UTF-8 text: byte 0xe9 at line 2 (offset 14); save the TOML file as UTF-8"
@@ -161,8 +227,10 @@ def test_a_scenario_key_pointing_at_a_system_file(tmp_path):
     path = variant(tmp_path, PYSYS, f'"{(models_dir() / "paper-sim.toml").as_posix()}"', f'"{target.as_posix()}"')
     with pytest.raises(ConfigError) as info:
         load_system_file(path)
-    assert str(info.value) == (f"{path}: system.scenario = '{target.as_posix()}': {target} is a system file (it has a "
-                               "[system] table); expected a scenario file ([scenario], [path], [waypoints], ...)")
+    assert str(info.value) == (
+        f"{path}: system.scenario = '{target.as_posix()}': {target} is a system file (it has a "
+        "[system] table); expected a scenario file ([scenario], [path], [waypoints], ...)"
+    )
 
 
 # ------------------------------------------------------------------ system files: parameters, connections, paths
@@ -170,13 +238,16 @@ def test_a_scenario_key_pointing_at_a_system_file(tmp_path):
 RANGE = "must be a number in [0, inf] N/m (the declared range of python model 'spring_human')"
 
 
-@pytest.mark.parametrize("new,value,message", [
-    ("stiffness_N_per_m = true", "True", RANGE),
-    ('stiffness_N_per_m = "10"', "'10'", RANGE),
-    ("stiffness_N_per_m = -10.0", "-10.0", RANGE),
-    ("stiffness_N_per_m = nan", "nan", FINITE),
-    ("stiffness_N_per_m = [10.0]", "[10.0]", "must be a number, a boolean or a string, not a TOML array"),
-])
+@pytest.mark.parametrize(
+    "new,value,message",
+    [
+        ("stiffness_N_per_m = true", "True", RANGE),
+        ('stiffness_N_per_m = "10"', "'10'", RANGE),
+        ("stiffness_N_per_m = -10.0", "-10.0", RANGE),
+        ("stiffness_N_per_m = nan", "nan", FINITE),
+        ("stiffness_N_per_m = [10.0]", "[10.0]", "must be a number, a boolean or a string, not a TOML array"),
+    ],
+)
 def test_spring_human_parameters_in_a_system_file(tmp_path, new, value, message):
     path = variant(tmp_path, PYSYS, "stiffness_N_per_m = 10.0", new)
     with pytest.raises(ConfigError) as info:
@@ -191,16 +262,31 @@ def lag(tmp_path_factory):
 
 
 def lag_system(lag, params):
-    return (f'connections = []\n\n[system]\nname = "lag"\ndescription = ""\nstep_s = 0.01\nstop_time_s = 0.05\n\n'
-            f'[components.a]\nkind = "fmu"\nmodel = "{lag.as_posix()}"\nparameters = {{ {params} }}\n')
+    return (
+        f'connections = []\n\n[system]\nname = "lag"\ndescription = ""\nstep_s = 0.01\nstop_time_s = 0.05\n\n'
+        f'[components.a]\nkind = "fmu"\nmodel = "{lag.as_posix()}"\nparameters = {{ {params} }}\n'
+    )
 
 
-@pytest.mark.parametrize("params,key,value,message", [
-    ("T = true", "T", "True", "must be a number (e.g. 0.01 or 200), not a TOML boolean; strings and booleans are not converted"),
-    ('T = "0.5"', "T", "'0.5'", "must be a number (e.g. 0.01 or 200), not a TOML string; strings and booleans are not converted"),
-    ("T = inf", "T", "inf", FINITE),
-    ("y0 = -nan", "y0", "nan", FINITE),
-])
+@pytest.mark.parametrize(
+    "params,key,value,message",
+    [
+        (
+            "T = true",
+            "T",
+            "True",
+            "must be a number (e.g. 0.01 or 200), not a TOML boolean; strings and booleans are not converted",
+        ),
+        (
+            'T = "0.5"',
+            "T",
+            "'0.5'",
+            "must be a number (e.g. 0.01 or 200), not a TOML string; strings and booleans are not converted",
+        ),
+        ("T = inf", "T", "inf", FINITE),
+        ("y0 = -nan", "y0", "nan", FINITE),
+    ],
+)
 def test_fmu_parameters_are_typed_by_the_model_description(tmp_path, lag, params, key, value, message):
     path = tmp_path / "lag.toml"
     path.write_text(lag_system(lag, params))
@@ -217,18 +303,33 @@ def test_a_toml_integer_for_a_real_fmu_parameter_runs(tmp_path, lag):
     assert run.recorder["a.y"][-1] == pytest.approx(2.0 * math.exp(-0.05), rel=1e-12)  # y' = -y / T, u = 0
 
 
-@pytest.mark.parametrize("old,new,message", [
-    ('from = "robot.pos_{axis}_m"', 'from = "robot.pos_{axs}_m"',
-     "connections.2.from = 'robot.pos_{axs}_m': 'robot.pos_{axs}_m': unknown placeholder {axs}; the only placeholder is {axis}"),
-    ('from = "robot.pos_{axis}_m"', 'from = "robot.pos_{axis_m"',
-     "connections.2.from = 'robot.pos_{axis_m': 'robot.pos_{axis_m': expected '}' before end of string; the only "
-     "placeholder is {axis} (write {{ }} for a brace)"),
-    ('to = "human.pos_{axis}_m"', 'to = "human.pos_}axis_m"',
-     "connections.2.to = 'human.pos_}axis_m': 'human.pos_}axis_m': Single '}' encountered in format string; the only "
-     "placeholder is {axis} (write {{ }} for a brace)"),
-    ('to = "human.pos_{axis}_m"', 'to = "human.pos_{}_m"',
-     "connections.2.to = 'human.pos_{}_m': 'human.pos_{}_m': unknown placeholder {}; the only placeholder is {axis}"),
-])
+@pytest.mark.parametrize(
+    "old,new,message",
+    [
+        (
+            'from = "robot.pos_{axis}_m"',
+            'from = "robot.pos_{axs}_m"',
+            "connections.2.from = 'robot.pos_{axs}_m': 'robot.pos_{axs}_m': unknown placeholder {axs}; the only placeholder is {axis}",
+        ),
+        (
+            'from = "robot.pos_{axis}_m"',
+            'from = "robot.pos_{axis_m"',
+            "connections.2.from = 'robot.pos_{axis_m': 'robot.pos_{axis_m': expected '}' before end of string; the only "
+            "placeholder is {axis} (write {{ }} for a brace)",
+        ),
+        (
+            'to = "human.pos_{axis}_m"',
+            'to = "human.pos_}axis_m"',
+            "connections.2.to = 'human.pos_}axis_m': 'human.pos_}axis_m': Single '}' encountered in format string; the only "
+            "placeholder is {axis} (write {{ }} for a brace)",
+        ),
+        (
+            'to = "human.pos_{axis}_m"',
+            'to = "human.pos_{}_m"',
+            "connections.2.to = 'human.pos_{}_m': 'human.pos_{}_m': unknown placeholder {}; the only placeholder is {axis}",
+        ),
+    ],
+)
 def test_placeholders_that_do_not_exist(tmp_path, old, new, message):
     path = variant(tmp_path, PYSYS, old, new)
     with pytest.raises(ConfigError) as info:
@@ -239,7 +340,7 @@ def test_placeholders_that_do_not_exist(tmp_path, old, new, message):
 def test_relative_paths_resolve_against_the_system_file(tmp_path, monkeypatch):
     (tmp_path / "robots").mkdir()
     shutil.copy(models_dir() / "sawyer.urdf", tmp_path / "robots" / "my.urdf")
-    path = variant(tmp_path, EXP, 'mode = "compliant"', 'mode = "compliant", urdf_path = "robots/my.urdf"', "sys.toml")
+    variant(tmp_path, EXP, 'mode = "compliant"', 'mode = "compliant", urdf_path = "robots/my.urdf"', "sys.toml")
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
@@ -249,15 +350,38 @@ def test_relative_paths_resolve_against_the_system_file(tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------ URDF sanity
 
-@pytest.mark.parametrize("pattern,new,message", [
-    (r'effort="80.0"', 'effort="0"', "joint 'right_j0' effort limit = 0.0: must be a finite number > 0 (N.m)"),
-    (r'<mass value="2.0687" />', '<mass value="nan" />', "link 'right_arm_base_link' mass = nan: must be a finite number > 0 (kg)"),
-    (r'<mass value="5.3213" />', '<mass value="-5.3213" />', "link 'right_l0' mass = -5.3213: must be a finite number > 0 (kg)"),
-    (r'izz="0.0074031"', 'izz="0"', "link 'right_arm_base_link' inertia izz = 0.0: must be a finite number > 0 (kg.m2)"),
-    (r'ixy="-4.2024E-05"', 'ixy="inf"', "link 'right_arm_base_link' inertia ixy = inf: must be a finite number (kg.m2)"),
-    (r'lower="-3.0503" upper="3.0503"', 'lower="3.0503" upper="-3.0503"',
-     "joint 'right_j0' limits = [3.0503, -3.0503]: must have lower <= upper"),
-])
+
+@pytest.mark.parametrize(
+    "pattern,new,message",
+    [
+        (r'effort="80.0"', 'effort="0"', "joint 'right_j0' effort limit = 0.0: must be a finite number > 0 (N.m)"),
+        (
+            r'<mass value="2.0687" />',
+            '<mass value="nan" />',
+            "link 'right_arm_base_link' mass = nan: must be a finite number > 0 (kg)",
+        ),
+        (
+            r'<mass value="5.3213" />',
+            '<mass value="-5.3213" />',
+            "link 'right_l0' mass = -5.3213: must be a finite number > 0 (kg)",
+        ),
+        (
+            r'izz="0.0074031"',
+            'izz="0"',
+            "link 'right_arm_base_link' inertia izz = 0.0: must be a finite number > 0 (kg.m2)",
+        ),
+        (
+            r'ixy="-4.2024E-05"',
+            'ixy="inf"',
+            "link 'right_arm_base_link' inertia ixy = inf: must be a finite number (kg.m2)",
+        ),
+        (
+            r'lower="-3.0503" upper="3.0503"',
+            'lower="3.0503" upper="-3.0503"',
+            "joint 'right_j0' limits = [3.0503, -3.0503]: must have lower <= upper",
+        ),
+    ],
+)
 def test_urdf_sanity_names_file_link_or_joint_and_value(tmp_path, pattern, new, message):
     path = tmp_path / "bad.urdf"
     text, n = re.subn(pattern, new, URDF, count=1)
@@ -270,9 +394,11 @@ def test_urdf_sanity_names_file_link_or_joint_and_value(tmp_path, pattern, new, 
 
 def test_urdf_empty_not_xml_not_a_robot_and_the_real_one(tmp_path):
     check_urdf(models_dir() / "sawyer.urdf")
-    for text, message in (("", "empty file; expected a URDF (<robot> with links and joints)"),
-                          ("<robot><link", "not a URDF: the XML does not parse (unclosed token: line 1, column 7)"),
-                          ("<sdf/>", "not a URDF: the root element is <sdf>, expected <robot>")):
+    for text, message in (
+        ("", "empty file; expected a URDF (<robot> with links and joints)"),
+        ("<robot><link", "not a URDF: the XML does not parse (unclosed token: line 1, column 7)"),
+        ("<sdf/>", "not a URDF: the root element is <sdf>, expected <robot>"),
+    ):
         path = tmp_path / "x.urdf"
         path.write_text(text)
         with pytest.raises(ConfigError) as info:
@@ -286,11 +412,14 @@ def test_a_bad_urdf_in_a_system_file_is_one_line_before_dart_reads_it(tmp_path):
     path = variant(tmp_path, EXP, 'mode = "compliant"', 'mode = "compliant", urdf_path = "zero.urdf"')
     with pytest.raises(ConfigError) as info:
         load_system(path)
-    assert str(info.value) == (f"{path}: components.robot.parameters.urdf_path = '{urdf}': {urdf}: joint 'right_j4' "
-                               "effort limit = 0.0: must be a finite number > 0 (N.m)")
+    assert str(info.value) == (
+        f"{path}: components.robot.parameters.urdf_path = '{urdf}': {urdf}: joint 'right_j4' "
+        "effort limit = 0.0: must be a finite number > 0 (N.m)"
+    )
 
 
 # ------------------------------------------------------------------ step budget
+
 
 def test_budget_figures_by_hand():
     s = load_scenario("paper-sim")
@@ -299,8 +428,14 @@ def test_budget_figures_by_hand():
     from scipy.integrate import quad
 
     p = s.path
-    arc = quad(lambda x: math.sqrt(1 + (p.amplitude_m * p.omega_rad_per_m * math.cos(p.omega_rad_per_m * x + p.phase_rad))
-                                   ** 2), p.x_start_m, p.x_end_m, limit=200)[0]
+    arc = quad(
+        lambda x: math.sqrt(
+            1 + (p.amplitude_m * p.omega_rad_per_m * math.cos(p.omega_rad_per_m * x + p.phase_rad)) ** 2
+        ),
+        p.x_start_m,
+        p.x_end_m,
+        limit=200,
+    )[0]
     per_iteration = arc / 0.05 + 0.6 / 0.3
     assert b.steps == pytest.approx(8 * per_iteration / 0.04, rel=1e-5)
     assert b.bound == math.ceil(8 * (600 / 0.04 + 10 * (1 + 1 / (0.3 * 0.04)))) + 10
@@ -311,11 +446,15 @@ def test_budget_figures_by_hand():
     assert message.startswith("f.toml: simulation.step_s = 1e-09: the run is too long: expected 1.82e+11 steps")
     given = re.search(rf"the limit is {DEFAULT_MAX_STEPS:,} steps: pass --max-steps (\d+) to run it anyway", message)
     assert int(given.group(1)) == pytest.approx(8 * per_iteration / 1e-9, rel=1e-5)
-    assert check_budget(scenario_budget(tiny, "f.toml"), limit=10 ** 12).steps < 10 ** 12
+    assert check_budget(scenario_budget(tiny, "f.toml"), limit=10**12).steps < 10**12
 
 
 def test_fixed_time_budget_and_record_size(tmp_path):
-    text = (models_dir() / "systems" / "human-sensor-fmu.toml").read_text().replace("stop_time_s = 10.0", "stop_time_s = 1e12")
+    text = (
+        (models_dir() / "systems" / "human-sensor-fmu.toml")
+        .read_text()
+        .replace("stop_time_s = 10.0", "stop_time_s = 1e12")
+    )
     path = tmp_path / "long.toml"
     path.write_text(text)
     spec, _ = load_system_file(path)
@@ -355,6 +494,7 @@ def test_users_with_a_scenario_file_and_method_after_kind(tmp_path, capsys):
 
 # ------------------------------------------------------------------ CC with flags
 
+
 def test_cc_with_flags_is_split_and_used(tmp_path, monkeypatch):
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
@@ -365,11 +505,14 @@ def test_cc_with_flags_is_split_and_used(tmp_path, monkeypatch):
     src.write_text("#ifndef WPL_FLAG_SEEN\n#error CC flags were dropped\n#endif\nint f(void) { return 1; }\n")
     assert compile_shared_library([src], [fmi_include_dir()], tmp_path / "f.so").is_file()
     monkeypatch.setenv("CC", "no-such-cc-xyz -m64")
-    with pytest.raises(BuildError, match=r"no C compiler: 'no-such-cc-xyz' \(from CC = 'no-such-cc-xyz -m64'\) is not on PATH"):
+    with pytest.raises(
+        BuildError, match=r"no C compiler: 'no-such-cc-xyz' \(from CC = 'no-such-cc-xyz -m64'\) is not on PATH"
+    ):
         find_compiler()
 
 
 # ------------------------------------------------------------------ every bad FMU in one line
+
 
 def rezip(src: Path, dst: Path, change) -> Path:
     with zipfile.ZipFile(src) as a, zipfile.ZipFile(dst, "w") as b:
@@ -392,39 +535,76 @@ def write(path: Path, data: bytes) -> Path:
 LIB = f"binaries/{fmpy.platform}/lag{fmpy.sharedLibraryExtension}"
 
 
-@pytest.mark.parametrize("make,problem", [
-    (lambda d, g: write(d / "zero.fmu", b""),
-     "is empty (0 bytes); an FMU is a zip archive with modelDescription.xml"),
-    (lambda d, g: write(d / "text.fmu", b"hello, world"),
-     "is not a zip archive (an FMU is one; this file starts with b'hello, w')"),
-    (lambda d, g: write(d / "cut.fmu", g.read_bytes()[:600]),
-     "is a truncated or damaged zip archive (600 bytes: it starts like a zip but its central directory is missing)"),
-    (lambda d, g: rezip(g, d / "nomd.fmu", lambda n, b: None if n == "modelDescription.xml" else b),
-     "has no modelDescription.xml at the top of the archive"),
-    (lambda d, g: rezip(g, d / "xml.fmu", lambda n, b: b[:200] if n == "modelDescription.xml" else b),
-     # cut inside the attributes of <fmiModelDescription>, which starts line 2: the unclosed token is there
-     "has a modelDescription.xml that is not well-formed XML: unclosed token: line 2, column 0"),
-    (lambda d, g: rezip(g, d / "v1.fmu", md(b'fmiVersion="2.0"', b'fmiVersion="1.0"')),
-     'is an FMI 1.0 FMU; wpl-mbd runs FMI 2.0 co-simulation FMUs (fmiVersion="2.0")'),
-    (lambda d, g: rezip(g, d / "v3.fmu", md(b'fmiVersion="2.0"', b'fmiVersion="3.0"')),
-     'is an FMI 3.0 FMU; wpl-mbd runs FMI 2.0 co-simulation FMUs (fmiVersion="2.0")'),
-    (lambda d, g: rezip(g, d / "me.fmu", md(b"<CoSimulation", b"<ModelExchange")),
-     "is model exchange only (a <ModelExchange> element, no <CoSimulation>); wpl-mbd runs FMI 2.0 co-simulation FMUs"),
-    (lambda d, g: rezip(g, d / "schema.fmu", md(b'causality="input"', b'causality="inlet"')),
-     "has a modelDescription.xml that breaks the FMI 2.0 schema: ERROR (line 10, column 0): Element 'ScalarVariable', "
-     "attribute 'causality': [facet 'enumeration'] The value 'inlet' is not an element of the set {'parameter', "
-     "'calculatedParameter', 'input', 'output', 'local', 'independent'}. (and "),
-    (lambda d, g: rezip(g, d / "nosrc.fmu", lambda n, b: None if n == LIB else b),
-     f"has no binary for {fmpy.platform} (binaries/{fmpy.platform}/lag{fmpy.sharedLibraryExtension}) and no "
-     "<SourceFiles> to compile; binaries for: none"),
-    (lambda d, g: rezip(g, d / "missing.fmu", lambda n, b: None if n == LIB else b.replace(
-        b'canHandleVariableCommunicationStepSize="true"/>',
-        b'canHandleVariableCommunicationStepSize="true"><SourceFiles><File name="lag.c"/></SourceFiles></CoSimulation>')
-        if n == "modelDescription.xml" else b),
-     f"has no binary for {fmpy.platform} and its <SourceFiles> lists files that are not in sources/: ['lag.c']"),
-    (lambda d, g: rezip(g, d / "foreign.fmu", lambda n, b: b"\x7fELF" + bytes(60) if n == LIB else b),
-     f"has a library {LIB} that does not load: "),
-])
+@pytest.mark.parametrize(
+    "make,problem",
+    [
+        (
+            lambda d, g: write(d / "zero.fmu", b""),
+            "is empty (0 bytes); an FMU is a zip archive with modelDescription.xml",
+        ),
+        (
+            lambda d, g: write(d / "text.fmu", b"hello, world"),
+            "is not a zip archive (an FMU is one; this file starts with b'hello, w')",
+        ),
+        (
+            lambda d, g: write(d / "cut.fmu", g.read_bytes()[:600]),
+            "is a truncated or damaged zip archive (600 bytes: it starts like a zip but its central directory is missing)",
+        ),
+        (
+            lambda d, g: rezip(g, d / "nomd.fmu", lambda n, b: None if n == "modelDescription.xml" else b),
+            "has no modelDescription.xml at the top of the archive",
+        ),
+        (
+            lambda d, g: rezip(g, d / "xml.fmu", lambda n, b: b[:200] if n == "modelDescription.xml" else b),
+            # cut inside the attributes of <fmiModelDescription>, which starts line 2: the unclosed token is there
+            "has a modelDescription.xml that is not well-formed XML: unclosed token: line 2, column 0",
+        ),
+        (
+            lambda d, g: rezip(g, d / "v1.fmu", md(b'fmiVersion="2.0"', b'fmiVersion="1.0"')),
+            'is an FMI 1.0 FMU; wpl-mbd runs FMI 2.0 co-simulation FMUs (fmiVersion="2.0")',
+        ),
+        (
+            lambda d, g: rezip(g, d / "v3.fmu", md(b'fmiVersion="2.0"', b'fmiVersion="3.0"')),
+            'is an FMI 3.0 FMU; wpl-mbd runs FMI 2.0 co-simulation FMUs (fmiVersion="2.0")',
+        ),
+        (
+            lambda d, g: rezip(g, d / "me.fmu", md(b"<CoSimulation", b"<ModelExchange")),
+            "is model exchange only (a <ModelExchange> element, no <CoSimulation>); wpl-mbd runs FMI 2.0 co-simulation FMUs",
+        ),
+        (
+            lambda d, g: rezip(g, d / "schema.fmu", md(b'causality="input"', b'causality="inlet"')),
+            "has a modelDescription.xml that breaks the FMI 2.0 schema: ERROR (line 10, column 0): Element 'ScalarVariable', "
+            "attribute 'causality': [facet 'enumeration'] The value 'inlet' is not an element of the set {'parameter', "
+            "'calculatedParameter', 'input', 'output', 'local', 'independent'}. (and ",
+        ),
+        (
+            lambda d, g: rezip(g, d / "nosrc.fmu", lambda n, b: None if n == LIB else b),
+            f"has no binary for {fmpy.platform} (binaries/{fmpy.platform}/lag{fmpy.sharedLibraryExtension}) and no "
+            "<SourceFiles> to compile; binaries for: none",
+        ),
+        (
+            lambda d, g: rezip(
+                g,
+                d / "missing.fmu",
+                lambda n, b: (
+                    None
+                    if n == LIB
+                    else b.replace(
+                        b'canHandleVariableCommunicationStepSize="true"/>',
+                        b'canHandleVariableCommunicationStepSize="true"><SourceFiles><File name="lag.c"/></SourceFiles></CoSimulation>',
+                    )
+                    if n == "modelDescription.xml"
+                    else b
+                ),
+            ),
+            f"has no binary for {fmpy.platform} and its <SourceFiles> lists files that are not in sources/: ['lag.c']",
+        ),
+        (
+            lambda d, g: rezip(g, d / "foreign.fmu", lambda n, b: b"\x7fELF" + bytes(60) if n == LIB else b),
+            f"has a library {LIB} that does not load: ",
+        ),
+    ],
+)
 def test_every_bad_fmu_gets_one_line(tmp_path, lag, make, problem):
     bad = make(tmp_path, lag)
     with pytest.raises(ComponentError) as info:
@@ -439,9 +619,12 @@ def test_a_truncated_library_is_loaded_in_a_child_first(tmp_path, lag):
     with pytest.raises(ComponentError) as info:
         check_fmu_file(bad, "human")
     # the child dies of a signal (SIGBUS here) or the loader reports the short file: one line either way
-    assert re.fullmatch(rf"component 'human': FMU {re.escape(str(bad))} has a library {re.escape(LIB)} that "
-                        r"(crashes the process loading it \(SIG[A-Z]+\); is it truncated or built for another machine\?"
-                        r"|does not load: .*)", str(info.value))
+    assert re.fullmatch(
+        rf"component 'human': FMU {re.escape(str(bad))} has a library {re.escape(LIB)} that "
+        r"(crashes the process loading it \(SIG[A-Z]+\); is it truncated or built for another machine\?"
+        r"|does not load: .*)",
+        str(info.value),
+    )
 
 
 def test_a_library_without_fmi_functions(tmp_path, lag):
@@ -449,8 +632,11 @@ def test_a_library_without_fmi_functions(tmp_path, lag):
     src.write_text("int not_fmi(void) { return 0; }\n")
     so = compile_shared_library([src], [fmi_include_dir()], tmp_path / "nofmi.so")
     bad = rezip(lag, tmp_path / "nofmi.fmu", lambda n, b: so.read_bytes() if n == LIB else b)
-    with pytest.raises(ComponentError, match=r"has a library .* without the FMI 2.0 functions fmi2Instantiate, "
-                                             r"fmi2FreeInstance, fmi2SetupExperiment"):
+    with pytest.raises(
+        ComponentError,
+        match=r"has a library .* without the FMI 2.0 functions fmi2Instantiate, "
+        r"fmi2FreeInstance, fmi2SetupExperiment",
+    ):
         check_fmu_file(bad, "human")
 
 
@@ -483,9 +669,13 @@ def test_valid_fmus_of_other_tools_still_pass(tmp_path, lag):
 def test_a_bad_fmu_in_a_system_file_names_the_file_and_key(tmp_path):
     (tmp_path / "empty.fmu").write_bytes(b"")
     path = tmp_path / "s.toml"
-    path.write_text('connections = []\n\n[system]\nname = "s"\ndescription = ""\nstep_s = 0.01\nstop_time_s = 0.1\n\n'
-                    '[components.human]\nkind = "fmu"\nmodel = "empty.fmu"\n')
+    path.write_text(
+        'connections = []\n\n[system]\nname = "s"\ndescription = ""\nstep_s = 0.01\nstop_time_s = 0.1\n\n'
+        '[components.human]\nkind = "fmu"\nmodel = "empty.fmu"\n'
+    )
     with pytest.raises(ConfigError) as info:
         load_system(path)
-    assert str(info.value) == (f"{path}: components.human.model = 'empty.fmu': FMU {tmp_path / 'empty.fmu'} is empty "
-                               "(0 bytes); an FMU is a zip archive with modelDescription.xml")
+    assert str(info.value) == (
+        f"{path}: components.human.model = 'empty.fmu': FMU {tmp_path / 'empty.fmu'} is empty "
+        "(0 bytes); an FMU is a zip archive with modelDescription.xml"
+    )

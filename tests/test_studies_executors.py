@@ -4,9 +4,9 @@ and each case equals the same system built and run directly with the case's valu
 import math
 
 import pytest
-
 from studies_helpers import PAPER_SIM, PYTHON_SYSTEM, write_study
-from wpl_mbd.build import load_system
+
+from wpl_mbd.assembly import load_system
 from wpl_mbd.reproduce import method_metrics
 from wpl_mbd.studies.cases import expand
 from wpl_mbd.studies.dataset import read_dataset

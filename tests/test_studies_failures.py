@@ -5,8 +5,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-
 from studies_helpers import fmu_system, write_study
+
 from wpl_mbd.fmu_build import FMUS_DIR, build_model_dir
 from wpl_mbd.studies.cases import expand
 from wpl_mbd.studies.dataset import read_dataset
@@ -49,8 +49,10 @@ def _crashing_spring_fmu(directory: Path) -> Path:
     text = model.read_text()
     anchor = "fmi2Status model_initialize(Instance *c) {\n"
     assert anchor in text
-    model.write_text("#include <stdlib.h>\n" + text.replace(
-        anchor, anchor + "    if (c->r[VR_STIFFNESS_N_PER_M] > 999.0) abort();\n"))
+    model.write_text(
+        "#include <stdlib.h>\n"
+        + text.replace(anchor, anchor + "    if (c->r[VR_STIFFNESS_N_PER_M] > 999.0) abort();\n")
+    )
     return build_model_dir(src, directory / "built")
 
 
@@ -73,7 +75,7 @@ def test_retry_failed_runs_only_the_failed_cases_again(tmp_path):
     assert (again.skipped, again.ran, again.failed) == (2, 1, 1)
     log = (tmp_path / "out" / "log.txt").read_text().splitlines()
     assert "retry: 1 failed case(s) removed: 000001" in log
-    second = log[log.index("retry: 1 failed case(s) removed: 000001"):]
+    second = log[log.index("retry: 1 failed case(s) removed: 000001") :]
     assert [line for line in second if line.startswith("start ")] == ["start 000001"]
     cases, _ = _cases(tmp_path / "out")
     assert sorted(cases) == ["000000", "000001", "000002"]
@@ -81,10 +83,16 @@ def test_retry_failed_runs_only_the_failed_cases_again(tmp_path):
 
 def test_a_case_may_start_processes_of_its_own(tmp_path):
     system = fmu_system(tmp_path)
-    system.write_text(system.read_text().replace('kind = "fmu"\nmodel = "spring_human"',
-                                                 'kind = "fmu"\nmodel = "spring_human"\nisolate = true'))
-    study = expand(write_study(tmp_path, '[[vary]]\nkey = "human.stiffness_N_per_m"\nvalues = [10.0]\n',
-                               system=system, iterations=1))
+    system.write_text(
+        system.read_text().replace(
+            'kind = "fmu"\nmodel = "spring_human"', 'kind = "fmu"\nmodel = "spring_human"\nisolate = true'
+        )
+    )
+    study = expand(
+        write_study(
+            tmp_path, '[[vary]]\nkey = "human.stiffness_N_per_m"\nvalues = [10.0]\n', system=system, iterations=1
+        )
+    )
     outcome = run_study(study, tmp_path / "out", workers=1, progress=False)  # the FMU runs in a child of the case
     cases, _ = _cases(tmp_path / "out")
     assert (outcome.ran, outcome.failed, cases["000000"]["error"]) == (1, 0, None)

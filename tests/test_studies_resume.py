@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from studies_helpers import REPO, write_study
+
 from wpl_mbd.studies.dataset import read_dataset
 
 N_CASES = 16
@@ -21,13 +22,33 @@ grid = {{ start = 5.0, stop = 30.0, num = {N_CASES}, spacing = "linear" }}
 
 def _driver(study: Path, out: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.Popen([sys.executable, "-m", "wpl_mbd.cli", "sweep", str(study), "--out", str(out),
-                             "--workers", "1", "--no-progress"], env=env, cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "wpl_mbd.cli",
+            "sweep",
+            str(study),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+        ],
+        env=env,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _finished(out: Path) -> set[str]:
-    return {p.stem.removeprefix("case-") for p in (out / "cases").glob("case-*.parquet")} if (out / "cases").is_dir() else set()
+    return (
+        {p.stem.removeprefix("case-") for p in (out / "cases").glob("case-*.parquet")}
+        if (out / "cases").is_dir()
+        else set()
+    )
 
 
 def _wait_for(out: Path, n: int, proc: subprocess.Popen, timeout_s: float = 120.0) -> None:

@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-
 from studies_helpers import REPO, write_study
+
 from wpl_mbd.errors import ConfigError
 from wpl_mbd.studies.case_run import apply_swaps, build_case
 from wpl_mbd.studies.cases import expand
@@ -16,7 +16,10 @@ STUDIES = REPO / "models" / "studies"
 
 
 def test_grid_values_and_list_make_a_product_in_study_order(tmp_path):
-    study = expand(write_study(tmp_path, """
+    study = expand(
+        write_study(
+            tmp_path,
+            """
 [[vary]]
 key = "human.stiffness_N_per_m"
 grid = { start = 4.0, stop = 16.0, num = 3, spacing = "log" }
@@ -24,16 +27,27 @@ grid = { start = 4.0, stop = 16.0, num = 3, spacing = "log" }
 [[vary]]
 key = "system.method"
 values = ["proposed", "ilc"]
-"""))
+""",
+        )
+    )
     got = [(c["values"]["human.stiffness_N_per_m"], c["content"]["method"]) for c in study.cases]
-    assert got == [(4.0, "proposed"), (4.0, "ilc"), (pytest.approx(8.0), "proposed"), (pytest.approx(8.0), "ilc"),
-                   (16.0, "proposed"), (16.0, "ilc")]
+    assert got == [
+        (4.0, "proposed"),
+        (4.0, "ilc"),
+        (pytest.approx(8.0), "proposed"),
+        (pytest.approx(8.0), "ilc"),
+        (16.0, "proposed"),
+        (16.0, "ilc"),
+    ]
     assert [c["case_id"] for c in study.cases] == [f"{i:06d}" for i in range(6)]
     assert study.cases[2]["content"]["overrides"] == {"human.stiffness_N_per_m": pytest.approx(8.0)}
 
 
 def test_samples_are_seeded_draws_of_their_distributions(tmp_path):
-    study = expand(write_study(tmp_path, """
+    study = expand(
+        write_study(
+            tmp_path,
+            """
 [sample]
 count = 3
 seed = 5
@@ -52,7 +66,9 @@ key = "scenario.learning.threshold_N"
 distribution = "normal"
 mean = 1.0
 std = 0.1
-"""))
+""",
+        )
+    )
     rng = np.random.default_rng(5)  # the documented draw order: one column per parameter
     k = rng.uniform(5.0, 15.0, 3)
     lam = np.exp(rng.uniform(math.log(0.001), math.log(0.1), 3))
@@ -63,7 +79,10 @@ std = 0.1
 
 
 def test_repetitions_get_their_own_seeds_and_jitter(tmp_path):
-    study = expand(write_study(tmp_path, """
+    study = expand(
+        write_study(
+            tmp_path,
+            """
 [[vary]]
 keys = ["human.stiffness_N_per_m", "study.variability"]
 values = [[10.0, 0.2]]
@@ -73,10 +92,12 @@ count = 3
 seed = 9
 seed_keys = ["scenario.scenario.seed"]
 jitter = { "human.stiffness_N_per_m" = "study.variability" }
-"""))
+""",
+        )
+    )
     seeds = [c["content"]["scenario_overrides"]["scenario.seed"] for c in study.cases]
     assert len(set(seeds)) == 3
-    assert seeds[1] == int(np.random.SeedSequence(9, spawn_key=(1,)).generate_state(1)[0]) % (2 ** 31 - 1)
+    assert seeds[1] == int(np.random.SeedSequence(9, spawn_key=(1,)).generate_state(1)[0]) % (2**31 - 1)
     for r, c in enumerate(study.cases):
         u = np.random.default_rng(np.random.SeedSequence(9, spawn_key=(r, 1, 0))).uniform(-1.0, 1.0)
         assert c["content"]["overrides"]["human.stiffness_N_per_m"] == pytest.approx(10.0 * (1 + 0.2 * u))
@@ -104,13 +125,19 @@ def test_a_swap_replaces_the_model_and_drops_connections(tmp_path):
 
 
 def test_removing_a_component_removes_its_connections_and_adds_the_bypass(tmp_path):
-    study = expand(write_study(tmp_path, """
+    study = expand(
+        write_study(
+            tmp_path,
+            """
 [swaps.sensor.fmu]
 
 [swaps.sensor.noise-free]
 remove = true
 add_connections = [{ from = "human.force_{axis}_N", to = "controller.force_{axis}_N" }]
-""", system=REPO / "models" / "systems" / "paper-experiment.toml"))
+""",
+            system=REPO / "models" / "systems" / "paper-experiment.toml",
+        )
+    )
     case = study.cases[1]
     assert case["values"] == {"swap.sensor": "noise-free"}
     built = build_case(case["content"], "x")
@@ -119,21 +146,36 @@ add_connections = [{ from = "human.force_{axis}_N", to = "controller.force_{axis
     assert feeds["controller.force_y_N"] == "human.force_y_N"
 
 
-@pytest.mark.parametrize("body, message", [
-    ('[[vary]]\nkey = "humn.stiffness_N_per_m"\nvalues = [1.0]\n',
-     "vary[0] = 'humn.stiffness_N_per_m': no component 'humn' in the system; components: ['controller', 'human', 'robot']"),
-    ('[[vary]]\nkey = "scenario.ilc.learning_rate_m_per_N"\nvalues = [-0.01]\n',
-     "case 000000: scenario.ilc.learning_rate_m_per_N = -0.01: Input should be greater than 0"),
-    ('[[vary]]\nkey = "scenario.human.target"\nvalues = ["nearest"]\n',
-     "scenario.human.target = 'nearest': has no effect: a system file's components take their parameters from the "
-     "system file, not from the scenario's [human]; vary 'human.<parameter>' instead"),
-    ('[[vary]]\nkey = "human.stiffness_N_per_m"\ngrid = { start = 0.0, stop = 2.0, num = 3, spacing = "log" }\n',
-     "vary.0.grid: spacing 'log' needs start > 0 and stop > 0, got start = 0.0, stop = 2.0"),
-    ('[[vary]]\nkey = "human.target_mode"\nvalues = ["same_x", 1]\n',
-     "vary[0] = 'human.target_mode': the values of one key must be all numbers, all strings or all booleans; got ['int', 'str']"),
-    ('[swaps.human.x]\nkind = "fmu"\nmodel = "spring_human"\ndrop_connections = ["robot.vel_x_m_per_s -> human.vel_x_m_per_s"]\n',
-     "drop_connections = 'robot.vel_x_m_per_s -> human.vel_x_m_per_s': no such connection in the system file"),
-])
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        (
+            '[[vary]]\nkey = "humn.stiffness_N_per_m"\nvalues = [1.0]\n',
+            "vary[0] = 'humn.stiffness_N_per_m': no component 'humn' in the system; components: ['controller', 'human', 'robot']",
+        ),
+        (
+            '[[vary]]\nkey = "scenario.ilc.learning_rate_m_per_N"\nvalues = [-0.01]\n',
+            "case 000000: scenario.ilc.learning_rate_m_per_N = -0.01: Input should be greater than 0",
+        ),
+        (
+            '[[vary]]\nkey = "scenario.human.target"\nvalues = ["nearest"]\n',
+            "scenario.human.target = 'nearest': has no effect: a system file's components take their parameters from the "
+            "system file, not from the scenario's [human]; vary 'human.<parameter>' instead",
+        ),
+        (
+            '[[vary]]\nkey = "human.stiffness_N_per_m"\ngrid = { start = 0.0, stop = 2.0, num = 3, spacing = "log" }\n',
+            "vary.0.grid: spacing 'log' needs start > 0 and stop > 0, got start = 0.0, stop = 2.0",
+        ),
+        (
+            '[[vary]]\nkey = "human.target_mode"\nvalues = ["same_x", 1]\n',
+            "vary[0] = 'human.target_mode': the values of one key must be all numbers, all strings or all booleans; got ['int', 'str']",
+        ),
+        (
+            '[swaps.human.x]\nkind = "fmu"\nmodel = "spring_human"\ndrop_connections = ["robot.vel_x_m_per_s -> human.vel_x_m_per_s"]\n',
+            "drop_connections = 'robot.vel_x_m_per_s -> human.vel_x_m_per_s': no such connection in the system file",
+        ),
+    ],
+)
 def test_bad_studies_are_rejected_before_any_case_runs(tmp_path, body, message):
     path = write_study(tmp_path, body)
     with pytest.raises(ConfigError) as info:
@@ -159,8 +201,12 @@ def test_the_prediction_is_the_contraction_from_the_first_error():
 
 def test_the_repository_studies_expand():
     sizes = {p.stem: len(expand(p).cases) for p in sorted(STUDIES.glob("*.toml"))}
-    assert sizes == {"experiment-robustness": 5 * 4 * 3 * 5 * 3, "experiment-robustness-reduced": 2 * 2 * 2,
-                     "paper-sim-readings": 4 * 4 * 2 * 2 * 2 * 3 * 2, "three-users": 3 * 5}
+    assert sizes == {
+        "experiment-robustness": 5 * 4 * 3 * 5 * 3,
+        "experiment-robustness-reduced": 2 * 2 * 2,
+        "paper-sim-readings": 4 * 4 * 2 * 2 * 2 * 3 * 2,
+        "three-users": 3 * 5,
+    }
 
 
 def test_simulate_users_is_the_three_users_study_on_another_system():
@@ -170,8 +216,10 @@ def test_simulate_users_is_the_three_users_study_on_another_system():
     study = users_study(system, 2, iterations=3)
     assert study.system_file == system.resolve()
     assert len(study.cases) == 2 * 5  # two users, five repetitions each
-    assert {c["labels"]["label:human.stiffness_N_per_m,scenario.planner.speed_m_per_s,study.variability"]
-            for c in study.cases} == {"user 1 (200 N/m, 17.5 mm/s, +-10 %)", "user 2 (140 N/m, 14 mm/s, +-25 %)"}
+    assert {
+        c["labels"]["label:human.stiffness_N_per_m,scenario.planner.speed_m_per_s,study.variability"]
+        for c in study.cases
+    } == {"user 1 (200 N/m, 17.5 mm/s, +-10 %)", "user 2 (140 N/m, 14 mm/s, +-25 %)"}
     assert {c["content"]["iterations"] for c in study.cases} == {3}
     with pytest.raises(ConfigError, match=r"--users: the study defines 3 users; K must be in \[1, 3\]"):
         users_study(system, 4)
@@ -193,8 +241,10 @@ def test_a_value_outside_a_declared_range_is_rejected_before_any_case_runs(tmp_p
     path = write_study(tmp_path, '[[vary]]\nkey = "human.stiffness_N_per_m"\nvalues = [10.0, -5.0]\n')
     with pytest.raises(ConfigError) as info:
         expand(path)
-    assert str(info.value) == (f"{path}: case 000001: human.stiffness_N_per_m = -5.0: must be a number in [0, inf] N/m "
-                               "(the declared range of python model 'spring_human')")
+    assert str(info.value) == (
+        f"{path}: case 000001: human.stiffness_N_per_m = -5.0: must be a number in [0, inf] N/m "
+        "(the declared range of python model 'spring_human')"
+    )
 
 
 def test_the_loop_stiffness_equals_the_analysis_of_the_system_file():

@@ -2,6 +2,7 @@
 the figures of a small study with repetitions."""
 
 from studies_helpers import write_study
+
 from wpl_mbd.studies.cases import expand
 from wpl_mbd.studies.summary import compare_table, markdown, prediction_rows, write_summary
 from wpl_mbd.studies.sweep import run_study
@@ -9,13 +10,25 @@ from wpl_mbd.studies.sweep import run_study
 
 def _case(study, i, **columns):
     c = study.cases[i]
-    return {"case_id": c["case_id"], "repetition": 0, "status": "ok", "error": None, "rows": [], "iterations_run": 0,
-            "converged_at_force_function_zero": None, "converged_at_mean_path_error": None,
-            **c["values"], **columns}
+    return {
+        "case_id": c["case_id"],
+        "repetition": 0,
+        "status": "ok",
+        "error": None,
+        "rows": [],
+        "iterations_run": 0,
+        "converged_at_force_function_zero": None,
+        "converged_at_mean_path_error": None,
+        **c["values"],
+        **columns,
+    }
 
 
 def test_the_compare_table_counts_the_combinations_that_hit_the_target(tmp_path):
-    study = expand(write_study(tmp_path, """
+    study = expand(
+        write_study(
+            tmp_path,
+            """
 [[vary]]
 key = "human.target_mode"
 values = [0, 1]
@@ -27,13 +40,21 @@ values = ["proposed", "adam"]
 [summary]
 compare = "system.method"
 target = { proposed = 3, adam = 5 }
-"""))
+""",
+        )
+    )
     # same_x (0): proposed 3, adam 5 (the target); nearest (1): proposed 2, adam 4 (the order only)
     its = [3, 5, 2, 4]
     cases = [_case(study, i, converged_at_force_function_zero=n) for i, n in enumerate(its)]
     lines = compare_table(study, cases)
-    assert "- `force_function_zero`: 1 of 2 combinations give exactly proposed = 3, adam = 5; 2 give the order proposed < adam (all converged)." in lines
-    assert "- `mean_path_error`: 0 of 2 combinations give exactly proposed = 3, adam = 5; 0 give the order proposed < adam (all converged)." in lines
+    assert (
+        "- `force_function_zero`: 1 of 2 combinations give exactly proposed = 3, adam = 5; 2 give the order proposed < adam (all converged)."
+        in lines
+    )
+    assert (
+        "- `mean_path_error`: 0 of 2 combinations give exactly proposed = 3, adam = 5; 0 give the order proposed < adam (all converged)."
+        in lines
+    )
     assert "| 0 | 3 / - | 5 / - |" in lines and "| 1 | 2 / - | 4 / - |" in lines
 
 
@@ -54,7 +75,10 @@ def test_a_case_the_analysis_gets_wrong_is_listed(tmp_path):
 
 
 def test_a_study_with_repetitions_gets_its_summary_and_figures(tmp_path):
-    study = expand(write_study(tmp_path, """
+    study = expand(
+        write_study(
+            tmp_path,
+            """
 [[vary]]
 keys = ["human.stiffness_N_per_m", "scenario.ilc.learning_rate_m_per_N"]
 values = [[10.0, 0.015], [20.0, 0.12]]
@@ -64,7 +88,10 @@ labels = ["soft", "stiff, fast ILC"]
 count = 2
 seed = 3
 seed_keys = ["scenario.scenario.seed"]
-""", iterations=2))
+""",
+            iterations=2,
+        )
+    )
     run_study(study, tmp_path / "out", workers=2, progress=False)
     path = write_summary(study, tmp_path / "out")
     text = path.read_text()

@@ -15,8 +15,9 @@ def _scenario(args):
 
     scenario = load_scenario(args.scenario)
     if getattr(args, "iterations", None):
-        scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(
-            update={"iterations": args.iterations})})
+        scenario = scenario.model_copy(
+            update={"scenario": scenario.scenario.model_copy(update={"iterations": args.iterations})}
+        )
     return scenario
 
 
@@ -31,10 +32,12 @@ def warn_if_divergent(scenario, method: str, stiffness_N_per_m: float | None = N
     rho = ilc_contraction(lam, k)
     if rho >= 1.0:
         bar = "!" * 78
-        print(f"{bar}\nWARNING ({method}): ILC DOES NOT CONVERGE: rho(I - lambda K_h) = {rho:.6g} >= 1 "
-              f"(lambda K_h = {lam * k:.6g}; admissible 0 < lambda < {2 / k:.6g} m/N for K_h = {k:.6g} N/m); "
-              f"the waypoint error grows every iteration (wpl-mbd analyze gives the full analysis)\n{bar}",
-              file=sys.stderr)
+        print(
+            f"{bar}\nWARNING ({method}): ILC DOES NOT CONVERGE: rho(I - lambda K_h) = {rho:.6g} >= 1 "
+            f"(lambda K_h = {lam * k:.6g}; admissible 0 < lambda < {2 / k:.6g} m/N for K_h = {k:.6g} N/m); "
+            f"the waypoint error grows every iteration (wpl-mbd analyze gives the full analysis)\n{bar}",
+            file=sys.stderr,
+        )
     return rho >= 1.0
 
 
@@ -43,8 +46,14 @@ def _report(metrics: dict, out: Path) -> int:
     for name, m in metrics.items():
         rows = m["iterations"]
         last = rows[-1] if rows else None
-        tail = (f"last iteration {last['iteration']}: eps = {last['force_function']:.3f} N, max F = "
-                f"{last['max_force_N']:.3f} N, mean path error = {last['mean_path_error_m']:.4f} m") if last else "no iteration"
+        tail = (
+            (
+                f"last iteration {last['iteration']}: eps = {last['force_function']:.3f} N, max F = "
+                f"{last['max_force_N']:.3f} N, mean path error = {last['mean_path_error_m']:.4f} m"
+            )
+            if last
+            else "no iteration"
+        )
         k = m["iterations_to_converge"]
         verdict = f"converged at iteration {k}" if k is not None else "did not converge"
         print(f"{name:9s} {verdict} ({m['convergence_criterion']}); {tail}")
@@ -75,7 +84,7 @@ def _record_bytes(rows: int, columns: int) -> int:
 
 
 def _run_scenario_methods(args, scenario, methods: tuple[str, ...], default_out: str) -> int:
-    from .build import build_system, max_steps
+    from .assembly import build_system, max_steps
     from .config.scenario import resolve_scenario
     from .reproduce import run_methods
     from .runs import RunSession
@@ -83,16 +92,23 @@ def _run_scenario_methods(args, scenario, methods: tuple[str, ...], default_out:
     out, default = _out(args, default_out)
     columns = 1 + sum(len(c.description.outputs) for c in build_system(scenario, methods[0])[0].components.values())
     config = {"scenario": scenario.model_dump(mode="json"), "methods": list(methods)}
-    with RunSession.open(out, _command(args), "scenario", config, inputs=[resolve_scenario(args.scenario)],
-                         overwrite=args.overwrite, replace_previous=default,
-                         estimate_bytes=len(methods) * _record_bytes(max_steps(scenario), columns)) as session:
+    with RunSession.open(
+        out,
+        _command(args),
+        "scenario",
+        config,
+        inputs=[resolve_scenario(args.scenario)],
+        overwrite=args.overwrite,
+        replace_previous=default,
+        estimate_bytes=len(methods) * _record_bytes(max_steps(scenario), columns),
+    ) as session:
         runs = run_methods(scenario, methods, progress=not args.no_progress, session=session)
         metrics = session.close(_run_error(runs))
     return _report(metrics, out)
 
 
 def _check_scenario_budget(args, scenario, runs: int = 1) -> None:
-    from .build.budget import check_budget, scenario_budget
+    from .assembly.budget import check_budget, scenario_budget
     from .config.scenario import resolve_scenario
 
     check_budget(scenario_budget(scenario, str(resolve_scenario(args.scenario))), args.max_steps, runs)
@@ -112,8 +128,10 @@ def cmd_simulate(args) -> int:
     if scenario_or_system(args.scenario) == "system":
         return _simulate_system(args)
     if args.users is not None:
-        raise WplError(f"--users runs simulated users of a system file; {args.scenario} is a scenario file "
-                       "(e.g. models/systems/paper-experiment.toml is a system file)")
+        raise WplError(
+            f"--users runs simulated users of a system file; {args.scenario} is a scenario file "
+            "(e.g. models/systems/paper-experiment.toml is a system file)"
+        )
     scenario = _scenario(args)
     if args.method is None:
         raise WplError("--method is required for a scenario file (a system file names its method)")
@@ -123,23 +141,27 @@ def cmd_simulate(args) -> int:
 
 
 def _system_config(built) -> dict:
-    return {"system": built.spec.model_dump(mode="json", by_alias=True),
-            "scenario": built.scenario.model_dump(mode="json") if built.scenario is not None else None,
-            "method": built.method if built.controller is not None else None, "iterations": built.iterations}
+    return {
+        "system": built.spec.model_dump(mode="json", by_alias=True),
+        "scenario": built.scenario.model_dump(mode="json") if built.scenario is not None else None,
+        "method": built.method if built.controller is not None else None,
+        "iterations": built.iterations,
+    }
 
 
 def _simulate_system(args) -> int:
     from tqdm import tqdm
 
-    from .build import load_system
-    from .build.budget import built_budget, check_budget
+    from .assembly import load_system
+    from .assembly.budget import built_budget, check_budget
     from .config.system_file import load_system_file
     from .runs import RunSession
 
     if args.users:  # each user process builds its own system
         return _simulate_users(args)
-    built = load_system(args.scenario, method=args.method, iterations=args.iterations,
-                        base_rate=getattr(args, "base_rate", False))
+    built = load_system(
+        args.scenario, method=args.method, iterations=args.iterations, base_rate=getattr(args, "base_rate", False)
+    )
     check_budget(built_budget(built), args.max_steps)
     name = built.spec.system.name
     out, default = _out(args, f"results/{name}")
@@ -148,10 +170,16 @@ def _simulate_system(args) -> int:
     columns = 1 + sum(len(c.description.outputs) for c in built.system.components.values())
     rows = built._steps() // built.spec.system.record_every_steps + 2
     kind = "system" if built.controller is not None else "signals"
-    with RunSession.open(out, _command(args), kind, _system_config(built),
-                         inputs=[args.scenario, *([scenario_file] if scenario_file else []), *fmus],
-                         overwrite=args.overwrite, replace_previous=default,
-                         estimate_bytes=_record_bytes(rows, columns)) as session:
+    with RunSession.open(
+        out,
+        _command(args),
+        kind,
+        _system_config(built),
+        inputs=[args.scenario, *([scenario_file] if scenario_file else []), *fmus],
+        overwrite=args.overwrite,
+        replace_previous=default,
+        estimate_bytes=_record_bytes(rows, columns),
+    ) as session:
         if built.controller is None:  # no learning loop: just the signals
             run = built.run(recording=session.recording(None))
             _write_text_signals(run, out)
@@ -165,6 +193,7 @@ def _simulate_system(args) -> int:
         k = human.parameters.get("stiffness_N_per_m") if human is not None else None
         warn_if_divergent(built.scenario, built.method, float(k) if isinstance(k, (int, float)) else None)
         with tqdm(total=built.iterations, unit="iteration", desc=name, disable=args.no_progress) as bar:
+
             def tick(n: int) -> None:
                 bar.update(n - bar.n)
 
@@ -196,23 +225,28 @@ def cmd_report(args) -> int:
     finally:
         folder.release()
     status = manifest.status
-    print(f"{folder.path}: `{' '.join(manifest.data['command'])}`, started {manifest.data['started_utc']}, "
-          f"status {status}")
+    print(
+        f"{folder.path}: `{' '.join(manifest.data['command'])}`, started {manifest.data['started_utc']}, "
+        f"status {status}"
+    )
     if status == "running":
         what = "metrics.json, the figures and tables cover" if metrics else "its time series holds"
-        print(f"warning: {folder.path} holds an unfinished run (its process ended while running: killed or "
-              f"crashed); {what} what it recorded up to its last flush (marked unfinished)", file=sys.stderr)
+        print(
+            f"warning: {folder.path} holds an unfinished run (its process ended while running: killed or "
+            f"crashed); {what} what it recorded up to its last flush (marked unfinished)",
+            file=sys.stderr,
+        )
     if metrics:
         _report(metrics, folder.path)
     else:
-        for name, entry in manifest.data["methods"].items():
+        for entry in manifest.data["methods"].values():
             print(f"{entry['timeseries']}: signals only (a system without a controller); nothing to rebuild")
     return 0
 
 
 def cmd_check(args) -> int:
-    from .build import load_system
-    from .build.budget import built_budget, check_budget, scenario_budget
+    from .assembly import load_system
+    from .assembly.budget import built_budget, check_budget, scenario_budget
     from .config.scenario import load_scenario, resolve_scenario, scenario_or_system
 
     path = resolve_scenario(args.file)
@@ -223,8 +257,10 @@ def cmd_check(args) -> int:
         return 0
     built = load_system(path)
     budget = check_budget(built_budget(built), args.max_steps)
-    print(f"{path}: valid system file '{built.spec.system.name}', built without running ({len(built.system.components)} "
-          f"components, {len(built.system.connections)} connections); {budget.figures()}")
+    print(
+        f"{path}: valid system file '{built.spec.system.name}', built without running ({len(built.system.components)} "
+        f"components, {len(built.system.connections)} connections); {budget.figures()}"
+    )
     return 0
 
 
@@ -264,8 +300,8 @@ def cmd_new_model(args) -> int:
 
 
 def cmd_export_ssp(args) -> int:
+    from .assembly import load_system
     from .cosim.ssp import export_ssp
-    from .build import load_system
     from .runs.folder import check_writable_file
 
     if args.out:  # before any work
@@ -277,9 +313,11 @@ def cmd_export_ssp(args) -> int:
         path = export_ssp(built, out)
     except OSError as exc:
         raise OutputError(f"--out {out}: cannot write the SSP file: {exc.strerror or exc}") from exc
-    print(f"SSP 1.0 written to {path}; run it with fmpy: "
-          "simulate_ssp(path, parameter_set=ssp_parameter_set(path), **ssp_experiment(path)) "
-          "(wpl_mbd.cosim.ssp)")
+    print(
+        f"SSP 1.0 written to {path}; run it with fmpy: "
+        "simulate_ssp(path, parameter_set=ssp_parameter_set(path), **ssp_experiment(path)) "
+        "(wpl_mbd.cosim.ssp)"
+    )
     return 0
 
 
@@ -315,36 +353,51 @@ def cmd_analyze(args) -> int:
     for mode in ("compliant", "tracking"):
         sdm = result["sampled_data"][mode]
         crit = sdm["critical_robot_delay_samples"]
-        line = (f"sampled data, {mode}: spectral radius {sdm['spectral_radius_per_step']:.6g} per "
-                f"{sdm['control_period_s'] * 1e3:g} ms step ({'stable' if sdm['stable'] else 'UNSTABLE'}), "
-                f"critical robot-force delay {'none up to 300' if crit is None else crit} samples")
+        line = (
+            f"sampled data, {mode}: spectral radius {sdm['spectral_radius_per_step']:.6g} per "
+            f"{sdm['control_period_s'] * 1e3:g} ms step ({'stable' if sdm['stable'] else 'UNSTABLE'}), "
+            f"critical robot-force delay {'none up to 300' if crit is None else crit} samples"
+        )
         if sdm["sensor_in_loop"]:
             cs = sdm["critical_sensor_delay_samples"]
             line += f", critical sensor delay {'none up to 100' if cs is None else cs} samples"
         dm = sdm.get("discrete_margins")
         if dm:
-            pm = (f"phase margin {dm['phase_margin_deg']:.4g} deg at {dm['crossover_rad_s']:.4g} rad/s"
-                  if dm["crossover_rad_s"] is not None else "no gain crossover (phase margin inf)")
-            line += (f"; broken at the {dm['broken_at']} (T = {dm['dt_s'] * 1e3:g} ms): {pm} "
-                     f"(Nyquist {dm['nyquist_rad_s']:.4g} rad/s), gain margin {dm['gain_margin']:.4g}, "
-                     f"delay margin {dm['delay_margin_samples']:.4g} samples")
+            pm = (
+                f"phase margin {dm['phase_margin_deg']:.4g} deg at {dm['crossover_rad_s']:.4g} rad/s"
+                if dm["crossover_rad_s"] is not None
+                else "no gain crossover (phase margin inf)"
+            )
+            line += (
+                f"; broken at the {dm['broken_at']} (T = {dm['dt_s'] * 1e3:g} ms): {pm} "
+                f"(Nyquist {dm['nyquist_rad_s']:.4g} rad/s), gain margin {dm['gain_margin']:.4g}, "
+                f"delay margin {dm['delay_margin_samples']:.4g} samples"
+            )
         print(line)
     print(("" if converges else "WARNING: ") + message, file=sys.stdout if converges else sys.stderr)
     for mode, m in result["margins"].items():
         dls = ", ".join(f"{n} {d['delay_margin_s']}" for n, d in m["delays"].items())
-        print(f"{mode}: |L(j inf)| = {m['L_inf']:.4g}, phase margin = {m['phase_margin_deg']} deg, gain margin = "
-              f"{m['gain_margin_dB']} dB, delay margin = {m['delay_margin_s']} s; delay margins by location [s]: {dls}")
-    print(f"lambda K_h = {result['lambda_Kh']}, contraction per iteration = {result['contraction_per_iteration']:.6g}, "
-          f"lambda range = {result['lambda_range']} ({result['mode']} mode first)")
+        print(
+            f"{mode}: |L(j inf)| = {m['L_inf']:.4g}, phase margin = {m['phase_margin_deg']} deg, gain margin = "
+            f"{m['gain_margin_dB']} dB, delay margin = {m['delay_margin_s']} s; delay margins by location [s]: {dls}"
+        )
+    print(
+        f"lambda K_h = {result['lambda_Kh']}, contraction per iteration = {result['contraction_per_iteration']:.6g}, "
+        f"lambda range = {result['lambda_range']} ({result['mode']} mode first)"
+    )
     if "robust" in result:
         r = result["robust"]
-        print(f"robust for K_h in [{r.get('mu_lo')}, {r.get('mu_hi')}] N/m: lambda range {r['lambda_range']}, "
-              f"worst-case contraction {r['worst_case_contraction']:.6g}")
+        print(
+            f"robust for K_h in [{r.get('mu_lo')}, {r.get('mu_hi')}] N/m: lambda range {r['lambda_range']}, "
+            f"worst-case contraction {r['worst_case_contraction']:.6g}"
+        )
     lm = result.get("proof", {}).get("common_lyapunov_lmi")
     if lm:
-        print(f"K_h varying within the set: LMI common P ({lm['vertices']} {lm['vertex_kind']}): {lm['verdict']}, "
-              f"decay {lm['decay_rate']:.6g} per iteration in ||E||_P (Lambda^-1 certificate: "
-              f"{result['proof']['common_lyapunov']['worst_P_norm_contraction']:.6g})")
+        print(
+            f"K_h varying within the set: LMI common P ({lm['vertices']} {lm['vertex_kind']}): {lm['verdict']}, "
+            f"decay {lm['decay_rate']:.6g} per iteration in ||E||_P (Lambda^-1 certificate: "
+            f"{result['proof']['common_lyapunov']['worst_P_norm_contraction']:.6g})"
+        )
     for k, v in result.get("provenance", {}).items():
         if k.startswith("human") or k.startswith("robot") or k == "K_h":
             print(f"  {k} <- {v}")
@@ -362,7 +415,9 @@ def cmd_crosscheck(args) -> int:
         from .config.system_file import load_system_file
 
         spec, _ = load_system_file(args.scenario)
-        out = Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / f"{spec.system.name}-system"
+        out = (
+            Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / f"{spec.system.name}-system"
+        )
         result = crosscheck_system(args.scenario)
         path = write_crosscheck_system(result, out)
         print(path.read_text())
@@ -379,7 +434,7 @@ def cmd_crosscheck(args) -> int:
 
 def _simulate_users(args) -> int:
     """``simulate SYSTEM --users K``: the study models/studies/three-users.toml (Fig. 9), on SYSTEM."""
-    from .build.budget import check_budget, system_budget
+    from .assembly.budget import check_budget, system_budget
     from .config.scenario import load_scenario
     from .config.system_file import load_system_file
     from .studies.users import users_study
@@ -388,8 +443,11 @@ def _simulate_users(args) -> int:
     if not spec.has_controller:
         raise WplError(f"--users needs a system with a controller; {args.scenario} has none")
     study = users_study(args.scenario, args.users, method=args.method, iterations=args.iterations)
-    check_budget(system_budget(spec, load_scenario(scenario_path), str(args.scenario), args.iterations),
-                 args.max_steps, len(study.cases))
+    check_budget(
+        system_budget(spec, load_scenario(scenario_path), str(args.scenario), args.iterations),
+        args.max_steps,
+        len(study.cases),
+    )
     out = Path(args.out or f"results/{study.name}")
     return _run_sweep(study, out, None, None, None, args.no_progress)
 
@@ -399,18 +457,29 @@ def _run_sweep(study, out: Path, workers, scheduler, limit, no_progress: bool, r
     from .studies.sweep import run_study
 
     try:
-        outcome = run_study(study, out, workers=workers, scheduler=scheduler, limit=limit, progress=not no_progress,
-                            retry_failed=retry_failed)
+        outcome = run_study(
+            study,
+            out,
+            workers=workers,
+            scheduler=scheduler,
+            limit=limit,
+            progress=not no_progress,
+            retry_failed=retry_failed,
+        )
     except KeyboardInterrupt:
         from .studies.dataset import Dataset
 
         done = len(Dataset(out, study).done())
-        print(f"interrupted: {done} of {len(study.cases)} cases are in {out / 'cases'}; run the same command "
-              f"to resume", file=sys.stderr)
+        print(
+            f"interrupted: {done} of {len(study.cases)} cases are in {out / 'cases'}; run the same command to resume",
+            file=sys.stderr,
+        )
         return 130
     path = write_summary(study, out)
-    print(f"{study.name}: {outcome.total} cases, {outcome.skipped} already done, {outcome.ran} run now, "
-          f"{outcome.failed} of them failed; dataset {out / 'cases'}, summary {path}")
+    print(
+        f"{study.name}: {outcome.total} cases, {outcome.skipped} already done, {outcome.ran} run now, "
+        f"{outcome.failed} of them failed; dataset {out / 'cases'}, summary {path}"
+    )
     return 1 if outcome.failed else 0
 
 
@@ -434,126 +503,190 @@ def cmd_sweep(args) -> int:
 
 
 def _max_steps_option(p) -> None:
-    from .build.budget import DEFAULT_MAX_STEPS
+    from .assembly.budget import DEFAULT_MAX_STEPS
 
-    p.add_argument("--max-steps", type=int, metavar="N", help=f"refuse a run expected to take more than N steps "
-                   f"(default {DEFAULT_MAX_STEPS:,}); the figures are computed before the run")
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        metavar="N",
+        help=f"refuse a run expected to take more than N steps "
+        f"(default {DEFAULT_MAX_STEPS:,}); the figures are computed before the run",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wpl-mbd",
         description="Waypoint path learning (Adam + ILC) for physical human-robot interaction: "
-                    "reproduce the paper, simulate scenarios.")
+        "reproduce the paper, simulate scenarios.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("reproduce", help="run all four methods on a scenario and compare with the paper",
-                       description="Run proposed, adam, ilc and none on SCENARIO and write metrics.json, "
-                                   "time series (CSV), Fig. 4/5a/5b (PNG) and comparison.md into --out.")
+    p = sub.add_parser(
+        "reproduce",
+        help="run all four methods on a scenario and compare with the paper",
+        description="Run proposed, adam, ilc and none on SCENARIO and write metrics.json, "
+        "time series (CSV), Fig. 4/5a/5b (PNG) and comparison.md into --out.",
+    )
     p.add_argument("scenario", help="scenario name in models/ (e.g. paper-sim) or a path to a .toml file")
     p.add_argument("--out", help="output folder (default results/<scenario>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
-    p.add_argument("--overwrite", action="store_true",
-                   help="clear --out first when it holds another run's files (the default folder is replaced anyway)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear --out first when it holds another run's files (the default folder is replaced anyway)",
+    )
     _max_steps_option(p)
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("simulate", help="run one method on a scenario file or a co-simulated system file",
-                       description="Run one METHOD on a scenario file (plain-Python parts) and write metrics.json, "
-                                   "the time series and Fig. 4 into --out; or run a system file "
-                                   "(models/systems/*.toml: FMUs, DART, Python components) and write metrics.json, "
-                                   "the time series, Fig. 7a, 8a, 9 and Table II.")
+    p = sub.add_parser(
+        "simulate",
+        help="run one method on a scenario file or a co-simulated system file",
+        description="Run one METHOD on a scenario file (plain-Python parts) and write metrics.json, "
+        "the time series and Fig. 4 into --out; or run a system file "
+        "(models/systems/*.toml: FMUs, DART, Python components) and write metrics.json, "
+        "the time series, Fig. 7a, 8a, 9 and Table II.",
+    )
     p.add_argument("scenario", help="scenario file (models/paper-sim.toml) or system file (models/systems/NAME.toml)")
-    p.add_argument("--method", choices=METHOD_NAMES,
-                   help="learning method (required for a scenario file; overrides a system file's)")
-    p.add_argument("--users", type=int, metavar="K",
-                   help="system files: the first K users of models/studies/three-users.toml (arm stiffness, "
-                        "speed, variability; 5 repetitions each) on this system; Fig. 9 with the spread")
+    p.add_argument(
+        "--method",
+        choices=METHOD_NAMES,
+        help="learning method (required for a scenario file; overrides a system file's)",
+    )
+    p.add_argument(
+        "--users",
+        type=int,
+        metavar="K",
+        help="system files: the first K users of models/studies/three-users.toml (arm stiffness, "
+        "speed, variability; 5 repetitions each) on this system; Fig. 9 with the spread",
+    )
     p.add_argument("--out", help="output folder (default results/<scenario>-<method>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
-    p.add_argument("--overwrite", action="store_true",
-                   help="clear --out first when it holds another run's files (the default folder is replaced anyway)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear --out first when it holds another run's files (the default folder is replaced anyway)",
+    )
     _max_steps_option(p)
-    p.add_argument("--base-rate", action="store_true",
-                   help="system files: run every component at system.step_s (ignore the components' own step_s)")
+    p.add_argument(
+        "--base-rate",
+        action="store_true",
+        help="system files: run every component at system.step_s (ignore the components' own step_s)",
+    )
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("report", help="rebuild metrics, tables and figures of a run folder, finished or not",
-                       description="Rebuild metrics.json, the figures and tables of a run folder from its "
-                                   "run.json, time series and iteration records: after a finished run the same "
-                                   "files; after a killed or crashed one (status still running) what it recorded "
-                                   "up to its last flush, marked unfinished.")
+    p = sub.add_parser(
+        "report",
+        help="rebuild metrics, tables and figures of a run folder, finished or not",
+        description="Rebuild metrics.json, the figures and tables of a run folder from its "
+        "run.json, time series and iteration records: after a finished run the same "
+        "files; after a killed or crashed one (status still running) what it recorded "
+        "up to its last flush, marked unfinished.",
+    )
     p.add_argument("dir", help="run folder (holds run.json)")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("check", help="validate a scenario or system file and its step budget, without running it",
-                       description="Validate FILE (a scenario file, or a system file with its scenario, whose "
-                                   "components are built but not run) and print the expected steps and record "
-                                   "size; exit status 2 with a one-line error naming the file and key otherwise.")
+    p = sub.add_parser(
+        "check",
+        help="validate a scenario or system file and its step budget, without running it",
+        description="Validate FILE (a scenario file, or a system file with its scenario, whose "
+        "components are built but not run) and print the expected steps and record "
+        "size; exit status 2 with a one-line error naming the file and key otherwise.",
+    )
     p.add_argument("file", help="scenario name or file, or system file")
     _max_steps_option(p)
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("build-fmus", help="compile the FMUs of fmus/ into fmus/build/",
-                       description="Generate each FMU's modelDescription.xml and C tables from its model.toml, "
-                                   "compile the C FMUs in fmus/ with the system C compiler (-Wall -Wextra; warnings "
-                                   "are printed) into FMI 2.0 co-simulation FMUs (binary + sources) in fmus/build/ "
-                                   "(or --out).")
+    p = sub.add_parser(
+        "build-fmus",
+        help="compile the FMUs of fmus/ into fmus/build/",
+        description="Generate each FMU's modelDescription.xml and C tables from its model.toml, "
+        "compile the C FMUs in fmus/ with the system C compiler (-Wall -Wextra; warnings "
+        "are printed) into FMI 2.0 co-simulation FMUs (binary + sources) in fmus/build/ "
+        "(or --out).",
+    )
     p.add_argument("names", nargs="*", help="FMUs to build (default: all)")
     p.add_argument("--out", help="output folder (default fmus/build/)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=cmd_build_fmus)
 
-    p = sub.add_parser("new-model", help="write a new human model from an existing one (FMU or Python)",
-                       description="Copy MODEL (--from) into a new model NAME of --kind fmu (fmus/NAME/) or python "
-                                   "(wpl_mbd/components/NAME.py, registered), with a system file "
-                                   "(models/systems/NAME.toml) and a test (tests/test_NAME.py); it builds, runs "
-                                   "and passes its test before you change its physics. Never overwrites a file.")
+    p = sub.add_parser(
+        "new-model",
+        help="write a new human model from an existing one (FMU or Python)",
+        description="Copy MODEL (--from) into a new model NAME of --kind fmu (fmus/NAME/) or python "
+        "(wpl_mbd/components/NAME.py, registered), with a system file "
+        "(models/systems/NAME.toml) and a test (tests/test_NAME.py); it builds, runs "
+        "and passes its test before you change its physics. Never overwrites a file.",
+    )
     p.add_argument("name", help="the new model's name, a lower-case identifier (e.g. saturating_spring)")
     p.add_argument("--from", dest="source", default="spring_human", help="the model to copy (default spring_human)")
-    p.add_argument("--kind", choices=("fmu", "python"), default="fmu", help="FMU in C or Python component (default fmu)")
+    p.add_argument(
+        "--kind", choices=("fmu", "python"), default="fmu", help="FMU in C or Python component (default fmu)"
+    )
     p.set_defaults(func=cmd_new_model)
 
-    p = sub.add_parser("export-ssp", help="write an FMU-only system file as SSP 1.0",
-                       description="Write a system whose components are all FMUs as an SSP 1.0 file "
-                                   "(SystemStructure.ssd + resources/*.fmu) that other FMI/SSP tools and "
-                                   "fmpy.ssp.simulate_ssp can run.")
+    p = sub.add_parser(
+        "export-ssp",
+        help="write an FMU-only system file as SSP 1.0",
+        description="Write a system whose components are all FMUs as an SSP 1.0 file "
+        "(SystemStructure.ssd + resources/*.fmu) that other FMI/SSP tools and "
+        "fmpy.ssp.simulate_ssp can run.",
+    )
     p.add_argument("system", help="system file, e.g. models/systems/human-sensor-fmu.toml")
     p.add_argument("--out", help="output .ssp file (default results/<system>.ssp)")
     p.set_defaults(func=cmd_export_ssp)
 
-    p = sub.add_parser("analyze", help="formal analysis of a scenario's ILC and interaction loop",
-                       description="CasADi checks of the ILC error dynamics (Eq. 13-17), convergence region and "
-                                   "rates (robust range for the [analysis] stiffness interval), dead zone and noise "
-                                   "floor, python-control margins of the interaction loop in both robot modes. "
-                                   "Writes report.md, analysis.json and PNG figures. Exit status 1 if the ILC "
-                                   "does not converge.")
-    p.add_argument("scenario", help="scenario name or file (models/paper-experiment.toml), or a system file "
-                                    "(models/systems/paper-experiment.toml: values read from its components)")
+    p = sub.add_parser(
+        "analyze",
+        help="formal analysis of a scenario's ILC and interaction loop",
+        description="CasADi checks of the ILC error dynamics (Eq. 13-17), convergence region and "
+        "rates (robust range for the [analysis] stiffness interval), dead zone and noise "
+        "floor, python-control margins of the interaction loop in both robot modes. "
+        "Writes report.md, analysis.json and PNG figures. Exit status 1 if the ILC "
+        "does not converge.",
+    )
+    p.add_argument(
+        "scenario",
+        help="scenario name or file (models/paper-experiment.toml), or a system file "
+        "(models/systems/paper-experiment.toml: values read from its components)",
+    )
     p.add_argument("--out", help="output folder (default analysis/reports/<scenario or system>/)")
     p.set_defaults(func=cmd_analyze)
 
-    p = sub.add_parser("crosscheck", help="analysis predictions beside co-simulated runs",
-                       description="System file: run its co-simulated components (DART Sawyer, FMUs) and compare "
-                                   "the predicted ILC contraction, closed interaction-loop poles and critical "
-                                   "delays with short runs. Scenario: the ILC-only method on the spring human "
-                                   "(contraction, divergence, noise floor). Writes crosscheck.md and crosscheck.json.")
+    p = sub.add_parser(
+        "crosscheck",
+        help="analysis predictions beside co-simulated runs",
+        description="System file: run its co-simulated components (DART Sawyer, FMUs) and compare "
+        "the predicted ILC contraction, closed interaction-loop poles and critical "
+        "delays with short runs. Scenario: the ILC-only method on the spring human "
+        "(contraction, divergence, noise floor). Writes crosscheck.md and crosscheck.json.",
+    )
     p.add_argument("scenario", help="system file (models/systems/paper-experiment.toml) or scenario (paper-sim)")
     p.add_argument("--out", help="output folder (default analysis/reports/<scenario>/)")
     p.set_defaults(func=cmd_crosscheck)
 
-    p = sub.add_parser("sweep", help="run a study: parameter sweeps, Monte Carlo, model swaps, repetitions",
-                       description="Run the cases of a study file (models/studies/*.toml) that are not yet in --out: "
-                                   "each finished case is appended to a Parquet dataset (out/cases/), so an "
-                                   "interrupted study resumes where it stopped. Writes summary.md and figures.")
+    p = sub.add_parser(
+        "sweep",
+        help="run a study: parameter sweeps, Monte Carlo, model swaps, repetitions",
+        description="Run the cases of a study file (models/studies/*.toml) that are not yet in --out: "
+        "each finished case is appended to a Parquet dataset (out/cases/), so an "
+        "interrupted study resumes where it stopped. Writes summary.md and figures.",
+    )
     p.add_argument("study", help="study file, e.g. models/studies/three-users.toml, or a study name")
     p.add_argument("--out", help="output folder (default results/studies/<study>/)")
-    p.add_argument("--workers", type=int, help="parallel cases (default: one per core; with --scheduler local: "
-                                               "the LocalCluster's workers)")
-    p.add_argument("--scheduler", metavar="ADDR", help="run on Dask: tcp://HOST:PORT, a scheduler file (.json), "
-                                                      "a Dask config file (.yaml) or 'local' (a LocalCluster)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="parallel cases (default: one per core; with --scheduler local: the LocalCluster's workers)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="run on Dask: tcp://HOST:PORT, a scheduler file (.json), "
+        "a Dask config file (.yaml) or 'local' (a LocalCluster)",
+    )
     p.add_argument("--limit", type=int, metavar="N", help="run at most N of the missing cases (in study order)")
     p.add_argument("--retry-failed", action="store_true", help="run the cases recorded as failed again")
     p.add_argument("--summarize", action="store_true", help="only write the summary of what --out holds")
@@ -562,6 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     from .hil.cli import add_parser as add_hil_parser
+
     add_hil_parser(sub)
     return parser
 
@@ -585,7 +719,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # outside a run (or held back during its final write)
-        from .build.run import interrupt_text
+        from .assembly.run import interrupt_text
 
         print(interrupt_text(exc), file=sys.stderr)
         return 130

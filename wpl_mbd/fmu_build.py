@@ -21,8 +21,8 @@ import subprocess
 import tempfile
 import warnings
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from wpl_mbd import fmu_declaration
 from wpl_mbd.errors import BuildError
@@ -71,8 +71,9 @@ def find_compiler() -> list[str]:
     return [path, *words[1:]]
 
 
-def compile_shared_library(sources: Iterable[Path], include_dirs: Iterable[Path], output: Path,
-                           extra_flags: Iterable[str] = ()) -> Path:
+def compile_shared_library(
+    sources: Iterable[Path], include_dirs: Iterable[Path], output: Path, extra_flags: Iterable[str] = ()
+) -> Path:
     """Compile C ``sources`` into the shared library ``output``; raises BuildError quoting the compiler.
 
     Anything the compiler prints on success is issued as a :class:`CompilerWarning`."""
@@ -125,8 +126,9 @@ def _lock(directory: Path):
 def _build_one(name: str, out_dir: Path, werror: bool = False) -> Path:
     model_dir = FMUS_DIR / name
     if not (model_dir / fmu_declaration.DECLARATION).is_file():
-        raise BuildError(f"unknown FMU '{name}': no {model_dir / fmu_declaration.DECLARATION} "
-                         f"(known: {', '.join(model_names())})")
+        raise BuildError(
+            f"unknown FMU '{name}': no {model_dir / fmu_declaration.DECLARATION} (known: {', '.join(model_names())})"
+        )
     return build_model_dir(model_dir, out_dir, werror)
 
 
@@ -152,8 +154,7 @@ def build_model_dir(model_dir: str | Path, out_dir: str | Path, werror: bool = F
         xml_path = xml_path.rename(root / "modelDescription.xml")
         library = root / "binaries" / plat / f"{name}{ext}"
         flags = (*WARNING_FLAGS, "-Werror") if werror else WARNING_FLAGS
-        compile_shared_library([sources / f for f in decl.source_files], [fmi_include_dir(), sources], library,
-                               flags)
+        compile_shared_library([sources / f for f in decl.source_files], [fmi_include_dir(), sources], library, flags)
         staged = out_dir / f".{name}.fmu.{os.getpid()}"
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.write(xml_path, "modelDescription.xml")
@@ -172,8 +173,9 @@ def _up_to_date(name: str, target: Path) -> bool:
     return all(p.stat().st_mtime <= built for p in _inputs(name))
 
 
-def build_fmus(names: Iterable[str] | None = None, out_dir: str | Path | None = None,
-               force: bool = False, werror: bool = False) -> dict[str, Path]:
+def build_fmus(
+    names: Iterable[str] | None = None, out_dir: str | Path | None = None, force: bool = False, werror: bool = False
+) -> dict[str, Path]:
     """Build the FMUs ``names`` (default: all in ``fmus/``) into ``out_dir`` (default ``fmus/build``).
 
     An FMU is rebuilt only when a source is newer than the ``.fmu`` (or ``force``). Compiler

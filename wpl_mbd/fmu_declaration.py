@@ -41,10 +41,21 @@ GENERATED_C = ("fmu_variables.h", "fmu_variables.c")
 
 #: SI base-unit exponents of the units a declaration may use (FMI 2.0 <BaseUnit>).
 BASE_UNITS = {
-    "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2}, "N": {"kg": 1, "m": 1, "s": -2},
-    "N/m": {"kg": 1, "s": -2}, "N.s/m": {"kg": 1, "s": -1}, "N/s": {"kg": 1, "m": 1, "s": -3},
-    "N.m": {"kg": 1, "m": 2, "s": -2}, "kg": {"kg": 1}, "s": {"s": 1}, "Hz": {"s": -1}, "rad": {"rad": 1},
-    "rad/m": {"rad": 1, "m": -1}, "rad/s": {"rad": 1, "s": -1}, "1": {},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/s": {"kg": 1, "m": 1, "s": -3},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "kg": {"kg": 1},
+    "s": {"s": 1},
+    "Hz": {"s": -1},
+    "rad": {"rad": 1},
+    "rad/m": {"rad": 1, "m": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "1": {},
 }
 TYPES = ("Real", "Integer")
 CAUSALITIES = ("input", "output", "parameter", "local")
@@ -120,7 +131,7 @@ def load_declaration(model_dir: str | Path) -> Declaration:
             raise ConfigError(where, key, data[key], f"unknown key; allowed: {sorted(_TOP)}")
     sources = data.get("sources")
     if not isinstance(sources, list) or not sources or not all(isinstance(s, str) for s in sources):
-        raise ConfigError(where, "sources", sources, "a non-empty list of the model's C files, e.g. [\"name.c\"]")
+        raise ConfigError(where, "sources", sources, 'a non-empty list of the model\'s C files, e.g. ["name.c"]')
     for s in sources:
         if not (model_dir / s).is_file():
             raise ConfigError(where, "sources", s, f"no such file in {model_dir}")
@@ -131,8 +142,9 @@ def load_declaration(model_dir: str | Path) -> Declaration:
     if not isinstance(table, dict) or not table:
         raise ConfigError(where, "variables", table, "a table of variables, one line each: name = {causality = ...}")
     variables = _variables(where, table)
-    return Declaration(model_dir.name, file, str(data.get("description", "")), tuple(sources), float(step),
-                       variables, data)
+    return Declaration(
+        model_dir.name, file, str(data.get("description", "")), tuple(sources), float(step), variables, data
+    )
 
 
 def _number(where: str, key: str, value, type_: str):
@@ -163,8 +175,9 @@ def _variables(where: str, table: dict) -> tuple[Variable, ...]:
         causality = spec.get("causality")
         if causality not in CAUSALITIES:
             raise ConfigError(where, f"{key}.causality", causality, f"one of {CAUSALITIES}")
-        default_variability = ("fixed" if causality == "parameter" else
-                               "discrete" if type_ == "Integer" else "continuous")
+        default_variability = (
+            "fixed" if causality == "parameter" else "discrete" if type_ == "Integer" else "continuous"
+        )
         variability = spec.get("variability", default_variability)
         if variability not in VARIABILITIES:
             raise ConfigError(where, f"{key}.variability", variability, f"one of {VARIABILITIES}")
@@ -186,12 +199,30 @@ def _variables(where: str, table: dict) -> tuple[Variable, ...]:
         depends = spec.get("depends")
         if causality == "output":
             if not isinstance(depends, list) or not all(isinstance(d, str) for d in depends):
-                raise ConfigError(where, f"{key}.depends", depends,
-                                  "required for an output: the inputs it feeds through from, [] for none")
+                raise ConfigError(
+                    where,
+                    f"{key}.depends",
+                    depends,
+                    "required for an output: the inputs it feeds through from, [] for none",
+                )
         elif depends is not None:
             raise ConfigError(where, f"{key}.depends", depends, "only outputs have depends")
-        out.append(Variable(name, type_, causality, variability, counters[type_], index, unit, start, lo, hi,
-                            str(spec.get("description", "")), tuple(depends or ())))
+        out.append(
+            Variable(
+                name,
+                type_,
+                causality,
+                variability,
+                counters[type_],
+                index,
+                unit,
+                start,
+                lo,
+                hi,
+                str(spec.get("description", "")),
+                tuple(depends or ()),
+            )
+        )
         counters[type_] += 1
     by_name = {v.name: v for v in out}
     for v in out:
@@ -247,13 +278,19 @@ def model_description_xml(decl: Declaration) -> str:
         "  <ModelVariables>",
     ]
     for v in decl.variables:
-        initial = ' initial="exact"' if v.causality == "parameter" else (
-            ' initial="calculated"' if v.causality in ("output", "local") else "")
-        lines.append(f'    <!-- {v.index} --><ScalarVariable name="{v.name}" valueReference="{v.value_reference}" '
-                     f'causality="{v.causality}" variability="{v.variability}"{initial}')
+        initial = (
+            ' initial="exact"'
+            if v.causality == "parameter"
+            else (' initial="calculated"' if v.causality in ("output", "local") else "")
+        )
+        lines.append(
+            f'    <!-- {v.index} --><ScalarVariable name="{v.name}" valueReference="{v.value_reference}" '
+            f'causality="{v.causality}" variability="{v.variability}"{initial}'
+        )
         lines.append(f"      description={quoteattr(v.description)}>")
-        attrs = "".join(f' {k}="{_fmt(getattr(v, k))}"' for k in ("unit", "min", "max", "start")
-                        if getattr(v, k) is not None)
+        attrs = "".join(
+            f' {k}="{_fmt(getattr(v, k))}"' for k in ("unit", "min", "max", "start") if getattr(v, k) is not None
+        )
         lines.append(f"      <{v.type}{attrs}/>")
         lines.append("    </ScalarVariable>")
     index = {v.name: v.index for v in decl.variables}
@@ -261,8 +298,10 @@ def model_description_xml(decl: Declaration) -> str:
     lines += ["  </ModelVariables>", "  <ModelStructure>"]
     if outputs:
         lines.append("    <Outputs>")
-        lines += [f'      <Unknown index="{v.index}" dependencies="{" ".join(str(index[d]) for d in v.depends)}"/>'
-                  for v in outputs]
+        lines += [
+            f'      <Unknown index="{v.index}" dependencies="{" ".join(str(index[d]) for d in v.depends)}"/>'
+            for v in outputs
+        ]
         lines += ["    </Outputs>", "    <InitialUnknowns>"]
         lines += [f'      <Unknown index="{v.index}"/>' for v in outputs]
         lines.append("    </InitialUnknowns>")
@@ -284,23 +323,35 @@ def _c_real(x: float) -> str:
 def variables_header(decl: Declaration) -> str:
     """``fmu_variables.h``: identity, value references (``VR_<NAME>``), counts, table declarations."""
     reals, ints = decl.of_type("Real"), decl.of_type("Integer")
-    lines = [f"/* fmu_variables.h - generated from {decl.model}/{DECLARATION} by wpl_mbd.fmu_declaration: do not edit */",
-             "#ifndef FMU_VARIABLES_H", "#define FMU_VARIABLES_H", "",
-             f'#define MODEL_IDENTIFIER "{decl.model}"', f'#define MODEL_GUID "{decl.guid}"',
-             f"#define N_REAL {len(reals)}", f"#define N_INTEGER {len(ints)}", ""]
+    lines = [
+        f"/* fmu_variables.h - generated from {decl.model}/{DECLARATION} by wpl_mbd.fmu_declaration: do not edit */",
+        "#ifndef FMU_VARIABLES_H",
+        "#define FMU_VARIABLES_H",
+        "",
+        f'#define MODEL_IDENTIFIER "{decl.model}"',
+        f'#define MODEL_GUID "{decl.guid}"',
+        f"#define N_REAL {len(reals)}",
+        f"#define N_INTEGER {len(ints)}",
+        "",
+    ]
     for label, group in (("Real", reals), ("Integer", ints)):
         if group:
             lines.append(f"enum {{ /* {label} value references */")
             lines += [f"    {v.c_name} = {v.value_reference}, /* {v.causality} {v.name} */" for v in group]
             lines.append("};")
-    lines += ["", "/* causality code ('i', 'o', 'p', 'l'), name and start value of each variable, by value reference */",
-              "WPL_INTERNAL extern const char REAL_CAUSALITY[N_REAL];",
-              "WPL_INTERNAL extern const char *const REAL_NAMES[N_REAL];",
-              "WPL_INTERNAL extern const double REAL_START[N_REAL];"]
+    lines += [
+        "",
+        "/* causality code ('i', 'o', 'p', 'l'), name and start value of each variable, by value reference */",
+        "WPL_INTERNAL extern const char REAL_CAUSALITY[N_REAL];",
+        "WPL_INTERNAL extern const char *const REAL_NAMES[N_REAL];",
+        "WPL_INTERNAL extern const double REAL_START[N_REAL];",
+    ]
     if ints:
-        lines += ["WPL_INTERNAL extern const char INTEGER_CAUSALITY[N_INTEGER];",
-                  "WPL_INTERNAL extern const char *const INTEGER_NAMES[N_INTEGER];",
-                  "WPL_INTERNAL extern const int INTEGER_START[N_INTEGER];"]
+        lines += [
+            "WPL_INTERNAL extern const char INTEGER_CAUSALITY[N_INTEGER];",
+            "WPL_INTERNAL extern const char *const INTEGER_NAMES[N_INTEGER];",
+            "WPL_INTERNAL extern const int INTEGER_START[N_INTEGER];",
+        ]
     lines += ["", "#endif", ""]
     return "\n".join(lines)
 
@@ -308,8 +359,11 @@ def variables_header(decl: Declaration) -> str:
 def variables_source(decl: Declaration) -> str:
     """``fmu_variables.c``: the tables of ``fmu_variables.h`` and ``wpl_check_ranges``."""
     reals, ints = decl.of_type("Real"), decl.of_type("Integer")
-    lines = [f"/* fmu_variables.c - generated from {decl.model}/{DECLARATION} by wpl_mbd.fmu_declaration: do not edit */",
-             '#include "wpl_fmu.h"', ""]
+    lines = [
+        f"/* fmu_variables.c - generated from {decl.model}/{DECLARATION} by wpl_mbd.fmu_declaration: do not edit */",
+        '#include "wpl_fmu.h"',
+        "",
+    ]
 
     def table(ctype, name, items):
         lines.append(f"const {ctype} {name} = {{")
@@ -320,11 +374,16 @@ def variables_source(decl: Declaration) -> str:
     table("char *const", "REAL_NAMES[N_REAL]", [_c_string(v.name) for v in reals])
     table("double", "REAL_START[N_REAL]", [f"{_c_real(v.start or 0.0)} /* {v.name} */" for v in reals])
     if ints:
-        table("char", "INTEGER_CAUSALITY[N_INTEGER]", [f"'{_CAUSALITY_CODE[v.causality]}' /* {v.name} */" for v in ints])
+        table(
+            "char", "INTEGER_CAUSALITY[N_INTEGER]", [f"'{_CAUSALITY_CODE[v.causality]}' /* {v.name} */" for v in ints]
+        )
         table("char *const", "INTEGER_NAMES[N_INTEGER]", [_c_string(v.name) for v in ints])
         table("int", "INTEGER_START[N_INTEGER]", [f"{int(v.start or 0)} /* {v.name} */" for v in ints])
-    lines += ["", "/* the declared min/max of every parameter, checked before model_initialize */",
-              "fmi2Status wpl_check_ranges(Instance *c) {"]
+    lines += [
+        "",
+        "/* the declared min/max of every parameter, checked before model_initialize */",
+        "fmi2Status wpl_check_ranges(Instance *c) {",
+    ]
     for v in decl.variables:
         if v.causality != "parameter" or (v.min is None and v.max is None):
             continue
@@ -332,13 +391,19 @@ def variables_source(decl: Declaration) -> str:
         value = f"{arr}[{v.c_name}]"
         lo = _c_real(v.min) if v.type == "Real" and v.min is not None else v.min
         hi = _c_real(v.max) if v.type == "Real" and v.max is not None else v.max
-        cond = " && ".join(c for c in (f"{value} >= {lo}" if v.min is not None else "",
-                                       f"{value} <= {hi}" if v.max is not None else "") if c)
-        lines += [f"    if (!({cond})) {{",
-                  f'        wpl_log(c, fmi2Error, "logStatusError", "{v.name} = {fmt} is outside its declared range '
-                  f'[{"-inf" if v.min is None else _fmt(v.min)}, {"inf" if v.max is None else _fmt(v.max)}]", '
-                  f"{value if v.type == 'Real' else '(int)' + value});",
-                  "        return fmi2Error;", "    }"]
+        cond = " && ".join(
+            c
+            for c in (f"{value} >= {lo}" if v.min is not None else "", f"{value} <= {hi}" if v.max is not None else "")
+            if c
+        )
+        lines += [
+            f"    if (!({cond})) {{",
+            f'        wpl_log(c, fmi2Error, "logStatusError", "{v.name} = {fmt} is outside its declared range '
+            f'[{"-inf" if v.min is None else _fmt(v.min)}, {"inf" if v.max is None else _fmt(v.max)}]", '
+            f"{value if v.type == 'Real' else '(int)' + value});",
+            "        return fmi2Error;",
+            "    }",
+        ]
     lines += ["    (void)c;", "    return fmi2OK;", "}", ""]
     return "\n".join(lines)
 
@@ -346,8 +411,11 @@ def variables_source(decl: Declaration) -> str:
 def write_generated(decl: Declaration, directory: str | Path) -> dict[str, Path]:
     """Write modelDescription.xml, fmu_variables.h and fmu_variables.c into ``directory``."""
     directory = Path(directory)
-    texts = {"modelDescription.xml": model_description_xml(decl), GENERATED_C[0]: variables_header(decl),
-             GENERATED_C[1]: variables_source(decl)}
+    texts = {
+        "modelDescription.xml": model_description_xml(decl),
+        GENERATED_C[0]: variables_header(decl),
+        GENERATED_C[1]: variables_source(decl),
+    }
     out = {}
     for name, text in texts.items():
         (directory / name).write_text(text)

@@ -37,8 +37,9 @@ class SinusoidPath:
     def same_x_point(self, pos: np.ndarray) -> np.ndarray:
         """The desired point at the robot's x (clamped to the path's x range)."""
         s = min(max(float(pos[0]), self.x_start_m), self.x_end_m)
-        return np.array([s, self.offset_m + self.amplitude_m * math.sin(self.omega_rad_per_m * s + self.phase_rad),
-                         self.plane_z_m])
+        return np.array(
+            [s, self.offset_m + self.amplitude_m * math.sin(self.omega_rad_per_m * s + self.phase_rad), self.plane_z_m]
+        )
 
     def nearest_point(self, pos: np.ndarray) -> np.ndarray:
         """Nearest point of the curve, exactly as the spring_human FMU finds it (same operations):
@@ -83,7 +84,9 @@ class SinusoidPath:
         lo_s, hi_s = self.x_start_m, self.x_end_m
 
         def d2(s):
-            return (s - x[:, None] if s.ndim == 2 else s - x) ** 2 + (self.y(s) - (y[:, None] if s.ndim == 2 else y)) ** 2
+            return (s - x[:, None] if s.ndim == 2 else s - x) ** 2 + (
+                self.y(s) - (y[:, None] if s.ndim == 2 else y)
+            ) ** 2
 
         xc = np.clip(x, lo_s, hi_s)
         d0 = np.sqrt((xc - x) ** 2 + (self.y(xc) - y) ** 2)

@@ -6,12 +6,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from .assembly import MethodRun, run_method
 from .config.scenario import Scenario
 from .evaluation.metrics import iteration_metrics, iterations_to_converge
 from .learning import METHOD_NAMES
 from .report import comparison, figures, outputs
 from .runs import atomic
-from .build import MethodRun, run_method
 
 
 def method_metrics(scenario: Scenario, run: MethodRun) -> dict:
@@ -29,7 +29,9 @@ def method_metrics(scenario: Scenario, run: MethodRun) -> dict:
     }
 
 
-def run_methods(scenario: Scenario, methods: tuple[str, ...], progress: bool = True, session=None) -> dict[str, MethodRun]:
+def run_methods(
+    scenario: Scenario, methods: tuple[str, ...], progress: bool = True, session=None
+) -> dict[str, MethodRun]:
     """Run each method in turn; with ``session`` (``wpl_mbd.runs.RunSession``) each method streams its
     record into the run folder as it goes, and after an interrupt the remaining methods are not started."""
     total = len(methods) * scenario.scenario.iterations
@@ -39,7 +41,7 @@ def run_methods(scenario: Scenario, methods: tuple[str, ...], progress: bool = T
             bar.set_postfix_str(name)
             done = [0]
 
-            def tick(n: int) -> None:
+            def tick(n: int, done: list[int] = done) -> None:
                 if n > done[0]:
                     bar.update(n - done[0])
                     done[0] = n
@@ -54,8 +56,9 @@ def run_methods(scenario: Scenario, methods: tuple[str, ...], progress: bool = T
     return runs
 
 
-def write_results(scenario: Scenario, runs: dict[str, MethodRun], out: Path, timeseries: bool = True,
-                  status: str | None = None) -> dict:
+def write_results(
+    scenario: Scenario, runs: dict[str, MethodRun], out: Path, timeseries: bool = True, status: str | None = None
+) -> dict:
     """metrics.json, figures, comparison.md (and the time series unless already streamed there), written
     even when a method failed half-way; ``status`` (run.json's) marks an unfinished run."""
     out = Path(out)
@@ -69,13 +72,17 @@ def write_results(scenario: Scenario, runs: dict[str, MethodRun], out: Path, tim
     outputs.figure(figures.fig4_paths, out / "fig4-paths.png", runs, path)
     paper_three = [m for m in ("adam", "ilc", "proposed") if m in runs]
     if paper_three:
-        outputs.figure(lambda o: figures.fig5a_force_function(metrics, o, paper_three), out / "fig5a-force-function.png")
+        outputs.figure(
+            lambda o: figures.fig5a_force_function(metrics, o, paper_three), out / "fig5a-force-function.png"
+        )
         if all(len(runs[m].records) >= 3 for m in paper_three):  # Fig. 5b needs a third iteration
-            outputs.figure(lambda o: figures.fig5b_force_iteration3(runs, o, paper_three),
-                           out / "fig5b-force-iteration3.png")
+            outputs.figure(
+                lambda o: figures.fig5b_force_iteration3(runs, o, paper_three), out / "fig5b-force-iteration3.png"
+            )
     if all(m in runs for m in METHOD_NAMES):
         c = scenario.convergence
-        text = comparison.comparison_markdown(scenario.scenario.name, metrics, c.criterion,
-                                              c.path_error_tolerance_m, scenario.scenario.iterations)
+        text = comparison.comparison_markdown(
+            scenario.scenario.name, metrics, c.criterion, c.path_error_tolerance_m, scenario.scenario.iterations
+        )
         atomic.write_text(out / "comparison.md", outputs.unfinished_banner(status) + text)
     return metrics

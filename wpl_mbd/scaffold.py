@@ -6,7 +6,7 @@ Writes, never overwriting a file:
   ``fmus/MODEL/``; the identity (model name, GUID, value references) follows from the folder name
   and the declaration, so nothing else needs renaming.
 - ``kind = "python"``: ``wpl_mbd/components/NAME.py`` (the class of MODEL, renamed) and its line in
-  :data:`wpl_mbd.build.registry.BUILTIN`, the one place Python models are registered.
+  :data:`wpl_mbd.assembly.registry.BUILTIN`, the one place Python models are registered.
 - ``models/systems/NAME.toml``: the paper's simulation (Section IV: controller, ideal robot) with
   the new model as the human, wired by port name.
 - ``tests/test_NAME.py``: builds/validates it, checks its force against ``expected_force`` (the
@@ -39,12 +39,14 @@ def _camel(name: str) -> str:
 
 
 def _check(name: str, source: str, kind: str, root: Path) -> None:
-    from .build import registry
+    from .assembly import registry
 
     if kind not in KINDS:
         raise ScaffoldError(f"--kind = {kind!r}: must be one of {KINDS}")
     if not _NAME.match(name):
-        raise ScaffoldError(f"NAME = {name!r}: must be a lower-case identifier (letters, digits, _), e.g. saturating_spring")
+        raise ScaffoldError(
+            f"NAME = {name!r}: must be a lower-case identifier (letters, digits, _), e.g. saturating_spring"
+        )
     known = registry.models(kind)
     if source not in known:
         raise ScaffoldError(f"--from = {source!r}: not a {kind} model; {kind} models: {list(known)}")
@@ -87,11 +89,14 @@ def _ports(source: str, kind: str, root: Path) -> tuple[list[tuple[str, bool]], 
         outputs = [v.name for v in decl.variables if v.causality == "output"]
         params = [(v.name, v.start) for v in decl.variables if v.causality == "parameter"]
         return inputs, outputs, params
-    from .build import registry
+    from .assembly import registry
 
     desc = registry.describe("python", source)
-    return ([(p.name, p.required) for p in desc.inputs], list(desc.output_names),
-            [(p.name, p.start) for p in desc.parameters])
+    return (
+        [(p.name, p.required) for p in desc.inputs],
+        list(desc.output_names),
+        [(p.name, p.start) for p in desc.parameters],
+    )
 
 
 def _write_fmu(name: str, source: str, root: Path) -> list[Path]:
@@ -99,20 +104,24 @@ def _write_fmu(name: str, source: str, root: Path) -> list[Path]:
     shutil.copytree(src, dst)
     (dst / f"{source}.c").rename(dst / f"{name}.c")
     toml = (dst / "model.toml").read_text()
-    toml = re.sub(r'^sources = \[.*\]$', f'sources = ["{name}.c"]', toml, count=1, flags=re.M)
+    toml = re.sub(r"^sources = \[.*\]$", f'sources = ["{name}.c"]', toml, count=1, flags=re.M)
     toml = re.sub(r"^# [^\n]*\n# [^\n]*\n", "", toml, count=1)
-    header = (f"# {name}: every variable of the FMU, one line each (new-model copied it from {source}).\n"
-              "# Value references follow this order, per type; modelDescription.xml, the C enum and tables and the\n"
-              "# GUID are generated from this file at build time (wpl_mbd/fmu_declaration.py). A parameter is one line.\n")
+    header = (
+        f"# {name}: every variable of the FMU, one line each (new-model copied it from {source}).\n"
+        "# Value references follow this order, per type; modelDescription.xml, the C enum and tables and the\n"
+        "# GUID are generated from this file at build time (wpl_mbd/fmu_declaration.py). A parameter is one line.\n"
+    )
     (dst / "model.toml").write_text(header + toml)
     c = (dst / f"{name}.c").read_text()
-    (dst / f"{name}.c").write_text(f"/* {name}.c - written by wpl-mbd new-model from {source}.c: its physics until you\n"
-                                   f" * change it (model_outputs, model_do_step). */\n" + c)
+    (dst / f"{name}.c").write_text(
+        f"/* {name}.c - written by wpl-mbd new-model from {source}.c: its physics until you\n"
+        f" * change it (model_outputs, model_do_step). */\n" + c
+    )
     return [dst]
 
 
 def _module_of(source: str) -> tuple[str, str]:
-    from .build import registry
+    from .assembly import registry
 
     module, _, cls = registry.BUILTIN[("python", source)].partition(":")
     return module, cls
@@ -128,15 +137,21 @@ def _write_python(name: str, source: str, root: Path) -> list[Path]:
     text = re.sub(rf"\b{cls}\b", new_cls, text)
     text = text.replace(f'kind="{source}"', f'kind="{name}"')
     if text.startswith('"""'):
-        text = f'"""{name}: written by wpl-mbd new-model from {module} ({cls}); its physics until you change it.\n\n' + text[3:]
+        text = (
+            f'"""{name}: written by wpl-mbd new-model from {module} ({cls}); its physics until you change it.\n\n'
+            + text[3:]
+        )
     dst = root / "wpl_mbd" / "components" / f"{name}.py"
-    registry_file = root / "wpl_mbd" / "build" / "registry.py"
+    registry_file = root / "wpl_mbd" / "assembly" / "registry.py"
     reg = registry_file.read_text()
     if _REGISTRY_MARK not in reg:
         raise ScaffoldError(f"{registry_file}: the line {_REGISTRY_MARK.strip()!r} of BUILTIN is missing")
     dst.write_text(text)
-    registry_file.write_text(reg.replace(
-        _REGISTRY_MARK, f'    ("python", "{name}"): "wpl_mbd.components.{name}:{new_cls}",\n' + _REGISTRY_MARK))
+    registry_file.write_text(
+        reg.replace(
+            _REGISTRY_MARK, f'    ("python", "{name}"): "wpl_mbd.components.{name}:{new_cls}",\n' + _REGISTRY_MARK
+        )
+    )
     importlib.invalidate_caches()
     return [dst, registry_file]
 
@@ -144,17 +159,21 @@ def _write_python(name: str, source: str, root: Path) -> list[Path]:
 # ----------------------------------------------------------------------------- system file and test
 
 
-_FEEDS = {**{f"pos_{a}_m": f"robot.pos_{a}_m" for a in "xyz"},
-          **{f"vel_{a}_m_per_s": f"robot.vel_{a}_m_per_s" for a in "xyz"},
-          "iteration": "controller.iteration", "learning": "controller.learning"}
+_FEEDS = {
+    **{f"pos_{a}_m": f"robot.pos_{a}_m" for a in "xyz"},
+    **{f"vel_{a}_m_per_s": f"robot.vel_{a}_m_per_s" for a in "xyz"},
+    "iteration": "controller.iteration",
+    "learning": "controller.learning",
+}
 
 
 def _system_file(name: str, source: str, kind: str, ports) -> str:
     inputs, outputs, params = ports
     forces = [f"force_{a}_N" for a in "xyz"]
     if not set(forces) <= set(outputs):
-        raise ScaffoldError(f"--from = {source!r}: new-model writes human models (outputs {forces}); "
-                            f"{source} has outputs {outputs}")
+        raise ScaffoldError(
+            f"--from = {source!r}: new-model writes human models (outputs {forces}); {source} has outputs {outputs}"
+        )
     unwired = [n for n, required in inputs if n not in _FEEDS and required]
     if unwired:
         raise ScaffoldError(f"--from = {source!r}: inputs {unwired} have no source in the paper's simulation")
@@ -162,8 +181,7 @@ def _system_file(name: str, source: str, kind: str, ports) -> str:
     lines = [
         f"# {name}: written by `wpl-mbd new-model {name} --from {source} --kind {kind}`. The paper's simulation",
         "# (Section IV: the proposed controller, an ideal robot) with the new model as the human; the path",
-        "# parameters of the model are bound from the scenario. Run: wpl-mbd simulate models/systems/"
-        f"{name}.toml",
+        f"# parameters of the model are bound from the scenario. Run: wpl-mbd simulate models/systems/{name}.toml",
         "",
         "[system]",
         f'name = "{name}"',
@@ -186,10 +204,21 @@ def _system_file(name: str, source: str, kind: str, ports) -> str:
         f'model = "{name}"',
         f"# parameters = {{ {shown} }}   # the declared defaults",
         "",
-        "[[connections]]", 'from = "controller.ref_pos_{axis}_m"', 'to = "robot.ref_pos_{axis}_m"', "",
-        "[[connections]]", 'from = "controller.ref_vel_{axis}_m_per_s"', 'to = "robot.ref_vel_{axis}_m_per_s"', "",
-        "[[connections]]", 'from = "robot.pos_{axis}_m"', 'to = "controller.pos_{axis}_m"', "",
-        "[[connections]]", 'from = "human.force_{axis}_N"', 'to = "controller.force_{axis}_N"',
+        "[[connections]]",
+        'from = "controller.ref_pos_{axis}_m"',
+        'to = "robot.ref_pos_{axis}_m"',
+        "",
+        "[[connections]]",
+        'from = "controller.ref_vel_{axis}_m_per_s"',
+        'to = "robot.ref_vel_{axis}_m_per_s"',
+        "",
+        "[[connections]]",
+        'from = "robot.pos_{axis}_m"',
+        'to = "controller.pos_{axis}_m"',
+        "",
+        "[[connections]]",
+        'from = "human.force_{axis}_N"',
+        'to = "controller.force_{axis}_N"',
     ]
     for n, _ in inputs:
         if n in _FEEDS:
@@ -218,7 +247,7 @@ import math
 import numpy as np
 import pytest
 
-from wpl_mbd.build import load_system, registry, scenario_bindings
+from wpl_mbd.assembly import load_system, registry, scenario_bindings
 from wpl_mbd.config import load_scenario, models_dir
 
 KIND, MODEL = "{kind}", "{name}"

@@ -27,11 +27,17 @@ def schedule(k: int) -> dict:
     t = k * H
     force = [0.0, 0.0, 0.0] if 40 <= k < 80 else [15 * math.sin(20 * t), -10 + 30 * t, 4 * math.cos(9 * t)]
     x = 0.02 * math.sin(8 * t) + (0.1 if k >= 250 else 0.0)
-    return {"ref_pos_x_m": x, "ref_pos_y_m": 0.5 + 0.01 * t, "ref_pos_z_m": 0.0,
-            "ref_vel_x_m_per_s": 0.16 * math.cos(8 * t), "ref_vel_y_m_per_s": 0.01,
-            "ref_acc_x_m_per_s2": -1.28 * math.sin(8 * t), "ref_acc_z_m_per_s2": 0.05,
-            **{f"ext_force_{a}_N": v for a, v in zip("xyz", force)},
-            **{f"meas_force_{a}_N": 0.8 * v for a, v in zip("xyz", force)}}
+    return {
+        "ref_pos_x_m": x,
+        "ref_pos_y_m": 0.5 + 0.01 * t,
+        "ref_pos_z_m": 0.0,
+        "ref_vel_x_m_per_s": 0.16 * math.cos(8 * t),
+        "ref_vel_y_m_per_s": 0.01,
+        "ref_acc_x_m_per_s2": -1.28 * math.sin(8 * t),
+        "ref_acc_z_m_per_s2": 0.05,
+        **{f"ext_force_{a}_N": v for a, v in zip("xyz", force)},
+        **{f"meas_force_{a}_N": 0.8 * v for a, v in zip("xyz", force)},
+    }
 
 
 CASES = {
@@ -56,18 +62,28 @@ def trajectory(parameters: dict) -> dict:
         digest.update(row.tobytes())
         rows.append([float(v).hex() for v in row])
         if i % 10 == 9 or i == len(steps) - 1:
-            outputs[i] = [float(v).hex() for v in row[:len(names)]]
-            torques[i] = [float(v).hex() for v in row[len(names):]]
-    return {"outputs": outputs, "last_torque": torques, "sha256": digest.hexdigest(), "rows": rows,
-            "saturated_steps": r.saturated_steps,
-            "max_abs_torque": [float(v).hex() for v in r.max_abs_torque]}
+            outputs[i] = [float(v).hex() for v in row[: len(names)]]
+            torques[i] = [float(v).hex() for v in row[len(names) :]]
+    return {
+        "outputs": outputs,
+        "last_torque": torques,
+        "sha256": digest.hexdigest(),
+        "rows": rows,
+        "saturated_steps": r.saturated_steps,
+        "max_abs_torque": [float(v).hex() for v in r.max_abs_torque],
+    }
 
 
 if __name__ == "__main__":
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
-    data = {"commit": commit, "output_names": list(DartSawyer.description.output_names),
-            "cases": {name: {"parameters": p, **trajectory(p)} for name, p in CASES.items()}}
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent
+    ).stdout.strip()
+    data = {
+        "commit": commit,
+        "output_names": list(DartSawyer.description.output_names),
+        "cases": {name: {"parameters": p, **trajectory(p)} for name, p in CASES.items()},
+    }
     OUT.write_text(json.dumps(data, indent=0) + "\n")
-    print(f"wrote {OUT} (commit {commit}); saturated steps:",
-          {k: v["saturated_steps"] for k, v in data["cases"].items()})
+    print(
+        f"wrote {OUT} (commit {commit}); saturated steps:", {k: v["saturated_steps"] for k, v in data["cases"].items()}
+    )

@@ -38,16 +38,15 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Iterator, Sequence, Union
 
 import casadi as ca
 import numpy as np
-
-from ..learning.ilc import ilc_contraction
 import scipy.linalg
 
 from ..errors import ConfigError
+from ..learning.ilc import ilc_contraction
 from .ilc_symbolic import _as_matrix, spectral_radius
 
 _WHERE = "<analysis>"
@@ -71,13 +70,19 @@ __all__ = [
     "worst_case_contraction_closed_form",
 ]
 
-_IPOPT_OPTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-               "ipopt.tol": 1e-12, "ipopt.max_iter": 200}
+_IPOPT_OPTS = {
+    "ipopt.print_level": 0,
+    "print_time": False,
+    "ipopt.sb": "yes",
+    "ipopt.tol": 1e-12,
+    "ipopt.max_iter": 200,
+}
 
 
 # --------------------------------------------------------------------------------------------
 # Uncertainty sets
 # --------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class KhInterval:
@@ -130,7 +135,7 @@ class StiffnessSet:
 
     # constructors ---------------------------------------------------------------------------
     @classmethod
-    def entrywise(cls, K0, radius) -> "StiffnessSet":
+    def entrywise(cls, K0, radius) -> StiffnessSet:
         """Box set: every entry K_ij = K_ji varies independently by +- radius_ij (scalar or
         matrix of radii; zero radii are skipped)."""
         K0 = np.atleast_2d(np.asarray(K0, dtype=float))
@@ -146,7 +151,7 @@ class StiffnessSet:
         return cls(K0=K0, directions=tuple(dirs), shape="box")
 
     @classmethod
-    def ellipsoid(cls, K0, W) -> "StiffnessSet":
+    def ellipsoid(cls, K0, W) -> StiffnessSet:
         """Ball set equal to {K symmetric : svec(K-K0)^T W svec(K-K0) <= 1}.
 
         svec lists the upper triangle row by row, (0,0), (0,1), ..., (n-1,n-1), each off-diagonal
@@ -214,7 +219,7 @@ class StiffnessSet:
         return pts
 
 
-Uncertainty = Union[KhInterval, StiffnessSet, tuple, list]
+Uncertainty = KhInterval | StiffnessSet | tuple | list
 
 
 def _as_uncertainty(u: Uncertainty) -> KhInterval | StiffnessSet:
@@ -235,6 +240,7 @@ def _check_lambda(lambda_) -> float:
 # --------------------------------------------------------------------------------------------
 # Nominal contraction and iteration counts
 # --------------------------------------------------------------------------------------------
+
 
 def contraction(lambda_, K_h) -> float:
     """rho(I - Lambda K_h): the asymptotic error contraction per ILC iteration.
@@ -292,6 +298,7 @@ def iterations_to_ratio(rho: float, ratio: float) -> float:
 # Robust region, worst case, optimum
 # --------------------------------------------------------------------------------------------
 
+
 def _set_nlp(sset: StiffnessSet, name: str, objective):
     """An ipopt solve over (delta, v), |v| = 1, delta in the set, of ``objective(K(delta), v)``.
 
@@ -306,11 +313,14 @@ def _set_nlp(sset: StiffnessSet, name: str, objective):
         g.append(ca.dot(d, d))
         lbg.append(-ca.inf)
         ubg.append(1.0)
-    solver = ca.nlpsol(name, "ipopt", {"x": ca.vertcat(d, v), "f": objective(K, v), "g": ca.vertcat(*g)},
-                       _IPOPT_OPTS)
+    solver = ca.nlpsol(name, "ipopt", {"x": ca.vertcat(d, v), "f": objective(K, v), "g": ca.vertcat(*g)}, _IPOPT_OPTS)
     box = sset.shape == "box"
-    bounds = {"lbx": [-1.0] * m + [-ca.inf] * n if box else [-ca.inf] * (m + n),
-              "ubx": [1.0] * m + [ca.inf] * n if box else [ca.inf] * (m + n), "lbg": lbg, "ubg": ubg}
+    bounds = {
+        "lbx": [-1.0] * m + [-ca.inf] * n if box else [-ca.inf] * (m + n),
+        "ubx": [1.0] * m + [ca.inf] * n if box else [ca.inf] * (m + n),
+        "lbg": lbg,
+        "ubg": ubg,
+    }
 
     def solve(d0: np.ndarray, v0: np.ndarray) -> np.ndarray:
         x = np.array(solver(x0=np.concatenate([d0, v0]), **bounds)["x"]).reshape(-1)
@@ -327,8 +337,9 @@ def _nlp_extreme_eig(sset: StiffnessSet, sign: float, starts: Sequence[np.ndarra
         w, V = np.linalg.eigh(sset.matrix(d0))
         dd = solve(d0, V[:, 0] if sign > 0 else V[:, -1])
         # evaluate exactly at the (feasible) delta found
-        val = sign * (np.min(np.linalg.eigvalsh(sset.matrix(dd))) if sign > 0
-                      else np.max(np.linalg.eigvalsh(sset.matrix(dd))))
+        val = sign * (
+            np.min(np.linalg.eigvalsh(sset.matrix(dd))) if sign > 0 else np.max(np.linalg.eigvalsh(sset.matrix(dd)))
+        )
         if val < best:
             best, best_d = val, dd
     return sign * best, best_d
@@ -378,8 +389,12 @@ def eigen_bounds(uncertainty: Uncertainty, method: str = "auto") -> tuple[float,
             lo, hi = min(lo, float(w[0])), max(hi, float(w[-1]))
     lo, hi = float(lo), float(hi)
     if lo <= 0.0:
-        raise ConfigError(_WHERE, "K_h_set", f"min eigenvalue {lo:.6g} N/m",
-                          "a set of positive definite stiffness matrices (every member SPD)")
+        raise ConfigError(
+            _WHERE,
+            "K_h_set",
+            f"min eigenvalue {lo:.6g} N/m",
+            "a set of positive definite stiffness matrices (every member SPD)",
+        )
     return (lo, hi)
 
 
@@ -432,7 +447,7 @@ def worst_case_contraction(lambda_, uncertainty: Uncertainty, grid_points: int =
     cf = worst_case_contraction_closed_form(lam, u)
     if isinstance(u, KhInterval):
         k = ca.SX.sym("k")
-        solver = ca.nlpsol("wc_interval", "ipopt", {"x": k, "f": -(1 - lam * k) ** 2}, _IPOPT_OPTS)
+        solver = ca.nlpsol("wc_interval", "ipopt", {"x": k, "f": -((1 - lam * k) ** 2)}, _IPOPT_OPTS)
         best, k_best = -math.inf, u.k_lo
         for k0 in (u.k_lo, u.k_hi, 0.5 * (u.k_lo + u.k_hi)):
             sol = solver(x0=k0, lbx=u.k_lo, ubx=u.k_hi)
@@ -447,7 +462,7 @@ def worst_case_contraction(lambda_, uncertainty: Uncertainty, grid_points: int =
     else:
         n, m = u.n, u.m
         eye = ca.DM.eye(n)
-        solve = _set_nlp(u, "wc_set", lambda K, v: -(ca.mtimes([v.T, eye - lam * K, v])) ** 2)
+        solve = _set_nlp(u, "wc_set", lambda K, v: -((ca.mtimes([v.T, eye - lam * K, v])) ** 2))
         best, d_best = -math.inf, np.zeros(m)
         for d0 in _starts(u):
             w, V = np.linalg.eigh(np.eye(n) - lam * u.matrix(d0))
@@ -460,13 +475,21 @@ def worst_case_contraction(lambda_, uncertainty: Uncertainty, grid_points: int =
         rho_grid = max(spectral_radius(np.eye(n) - lam * u.matrix(p)) for p in pts)
         K_worst = u.matrix(d_best)
     rho = max(rho_nlp, rho_grid, cf)
-    return WorstCase(lambda_=lam, rho=rho, rho_nlpsol=rho_nlp, rho_grid=rho_grid, rho_closed_form=cf,
-                     K_worst=K_worst, converges_for_all=rho < 1.0)
+    return WorstCase(
+        lambda_=lam,
+        rho=rho,
+        rho_nlpsol=rho_nlp,
+        rho_grid=rho_grid,
+        rho_closed_form=cf,
+        K_worst=K_worst,
+        converges_for_all=rho < 1.0,
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # (a) dead zone, (b) sensor noise
 # --------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class DeadZoneResult:
@@ -547,7 +570,7 @@ def noise_floor(lambda_, K_h, sigma, samples_per_waypoint: int = 1, noise_cov=No
         Lam = float(Lam[0, 0]) * np.eye(n)
     if Lam.shape != K.shape:
         raise ConfigError(_WHERE, "lambda", Lam.shape, f"shape {K.shape} to match K_h")
-    Sigma = sigma ** 2 * np.eye(n) if noise_cov is None else np.atleast_2d(np.asarray(noise_cov, dtype=float))
+    Sigma = sigma**2 * np.eye(n) if noise_cov is None else np.atleast_2d(np.asarray(noise_cov, dtype=float))
     A = np.eye(n) - Lam @ K
     closed = None
     if n == 1:
@@ -569,8 +592,18 @@ def noise_floor(lambda_, K_h, sigma, samples_per_waypoint: int = 1, noise_cov=No
 # Simulation of the linear ILC (for figures)
 # --------------------------------------------------------------------------------------------
 
-def simulate_ilc(lambda_, K_h, E0, n_iter: int, *, f_tau: float = 0.0, sigma: float = 0.0,
-                 samples_per_waypoint: int = 1, rng: np.random.Generator | int | None = None) -> np.ndarray:
+
+def simulate_ilc(
+    lambda_,
+    K_h,
+    E0,
+    n_iter: int,
+    *,
+    f_tau: float = 0.0,
+    sigma: float = 0.0,
+    samples_per_waypoint: int = 1,
+    rng: np.random.Generator | int | None = None,
+) -> np.ndarray:
     """Iterate the linear ILC on one waypoint: returns E_0..E_n_iter, shape (n_iter+1, n).
 
     Measured force F = K_h (W_tar - W) + n (n ~ N(0, sigma^2/M I)); the waypoint moves by

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..assembly import run_method
 from ..config.scenario import Scenario
-from ..build import run_method
 from .convergence import noise_floor
 
 
@@ -45,8 +45,14 @@ def _ratios(errors: list[np.ndarray]) -> list[float]:
     return [float(np.linalg.norm(b) / np.linalg.norm(a)) for a, b in zip(errors, errors[1:])]
 
 
-def crosscheck(scenario: Scenario, iterations: int = 6, divergent_lambda_Kh: float = 2.05,
-               noise_iterations: int = 40, burn_in: int = 10, sigma_N: float | None = None) -> dict:
+def crosscheck(
+    scenario: Scenario,
+    iterations: int = 6,
+    divergent_lambda_Kh: float = 2.05,
+    noise_iterations: int = 40,
+    burn_in: int = 10,
+    sigma_N: float | None = None,
+) -> dict:
     """Run the three checks on ``scenario`` (its spring human K_h, spatial-ILC lambda)."""
     path = scenario.path.geometry()
     k = scenario.human.stiffness_N_per_m
@@ -57,69 +63,90 @@ def crosscheck(scenario: Scenario, iterations: int = 6, divergent_lambda_Kh: flo
     run = run_method(_with(scenario, iterations), "ilc")
     measured = _ratios(_errors(run, path))
     predicted = abs(1 - lam * k)
-    out["contraction"] = {"predicted": predicted, "measured": measured,
-                          "max_relative_difference": max(abs(m - predicted) / predicted for m in measured)}
+    out["contraction"] = {
+        "predicted": predicted,
+        "measured": measured,
+        "max_relative_difference": max(abs(m - predicted) / predicted for m in measured),
+    }
 
     lam_div = divergent_lambda_Kh / k
     run = run_method(_with(scenario, min(iterations, 5), lam_div), "ilc")
     errors = _errors(run, path)
     measured = _ratios(errors)
     predicted = abs(1 - lam_div * k)
-    out["divergence"] = {"lambda_Kh": divergent_lambda_Kh, "predicted_growth": predicted, "measured_growth": measured,
-                         "max_relative_difference": max(abs(m - predicted) / predicted for m in measured),
-                         "error_norm_m": [float(np.linalg.norm(e)) for e in errors],
-                         "diverges": bool(all(m > 1 for m in measured))}
+    out["divergence"] = {
+        "lambda_Kh": divergent_lambda_Kh,
+        "predicted_growth": predicted,
+        "measured_growth": measured,
+        "max_relative_difference": max(abs(m - predicted) / predicted for m in measured),
+        "error_norm_m": [float(np.linalg.norm(e)) for e in errors],
+        "diverges": bool(all(m > 1 for m in measured)),
+    }
 
     dense = path.points(int(round((path.x_end_m - path.x_start_m) / scenario.spatial_ilc.spacing_m)) + 1)
-    run = run_method(_with(scenario, noise_iterations, axes=("y",)), "ilc", force_noise_sigma_N=sigma,
-                     initial_waypoints=dense)
+    run = run_method(
+        _with(scenario, noise_iterations, axes=("y",)), "ilc", force_noise_sigma_N=sigma, initial_waypoints=dense
+    )
     errors = np.array(_errors(run, path)[burn_in:])
     inner = errors[:, 1:-1]  # the end points sit on the path's ends
     predicted_std = float(math.sqrt(noise_floor(lam, k, sigma).closed_form_variance_m2))
     measured_std = float(inner.std())
     samples = inner.size
-    out["noise_floor"] = {"sigma_N": sigma, "predicted_std_m": predicted_std, "measured_std_m": measured_std,
-                          "relative_difference": abs(measured_std - predicted_std) / predicted_std,
-                          "samples": samples, "iterations_used": [burn_in + 1, noise_iterations]}
+    out["noise_floor"] = {
+        "sigma_N": sigma,
+        "predicted_std_m": predicted_std,
+        "measured_std_m": measured_std,
+        "relative_difference": abs(measured_std - predicted_std) / predicted_std,
+        "samples": samples,
+        "iterations_used": [burn_in + 1, noise_iterations],
+    }
 
-    run = run_method(_with(scenario, noise_iterations, axes=("x", "y")), "ilc", force_noise_sigma_N=sigma,
-                     initial_waypoints=dense)
+    run = run_method(
+        _with(scenario, noise_iterations, axes=("x", "y")), "ilc", force_noise_sigma_N=sigma, initial_waypoints=dense
+    )
     w0 = run.records[0].summary.waypoints
     last = run.records[-1].summary.next_waypoints[1:-1, 0] - w0[1:-1, 0]  # W_{T+1} - W_0 in x
     t = len(run.records)
-    out["x_random_walk"] = {"iterations": t, "predicted_std_m": math.sqrt(t) * lam * sigma,
-                            "measured_std_m": float(last.std()), "samples": int(last.size)}
-    out["x_random_walk"]["relative_difference"] = (abs(out["x_random_walk"]["measured_std_m"]
-                                                       - out["x_random_walk"]["predicted_std_m"])
-                                                   / out["x_random_walk"]["predicted_std_m"])
+    out["x_random_walk"] = {
+        "iterations": t,
+        "predicted_std_m": math.sqrt(t) * lam * sigma,
+        "measured_std_m": float(last.std()),
+        "samples": int(last.size),
+    }
+    out["x_random_walk"]["relative_difference"] = (
+        abs(out["x_random_walk"]["measured_std_m"] - out["x_random_walk"]["predicted_std_m"])
+        / out["x_random_walk"]["predicted_std_m"]
+    )
     return out
 
 
 def crosscheck_markdown(name: str, r: dict) -> str:
     c, d, n = r["contraction"], r["divergence"], r["noise_floor"]
     fmt = lambda xs: ", ".join(f"{x:.6f}" for x in xs)  # noqa: E731
-    return "\n".join([
-        f"# {name}: analysis predictions beside co-simulation (spatial ILC, spring human)",
-        "",
-        f"K_h = {r['K_h_N_per_m']} N/m, lambda = {r['lambda_m_per_N']} m/N, lambda K_h = {r['lambda_Kh']:.6g}.",
-        "",
-        "| check | predicted | measured (co-simulation) | relative difference |",
-        "|---|---|---|---|",
-        f"| contraction per iteration, ||E_t+1|| / ||E_t|| | {c['predicted']:.6f} | {fmt(c['measured'])} | "
-        f"{c['max_relative_difference']:.2e} (max) |",
-        f"| growth per iteration at lambda K_h = {d['lambda_Kh']} | {d['predicted_growth']:.6f} | "
-        f"{fmt(d['measured_growth'])} | {d['max_relative_difference']:.2e} (max) |",
-        f"| noise floor: std of E with sigma = {n['sigma_N']} N | {n['predicted_std_m'] * 1e3:.4f} mm | "
-        f"{n['measured_std_m'] * 1e3:.4f} mm ({n['samples']} samples, iterations "
-        f"{n['iterations_used'][0]}-{n['iterations_used'][1]}) | {n['relative_difference']:.2%} |",
-        f"| where scalar K_h breaks: x random walk after {r['x_random_walk']['iterations']} iterations "
-        f"(same_x human: no stiffness along x) | {r['x_random_walk']['predicted_std_m'] * 1e3:.4f} mm | "
-        f"{r['x_random_walk']['measured_std_m'] * 1e3:.4f} mm | {r['x_random_walk']['relative_difference']:.2%} |",
-        "",
-        f"Divergence observed where predicted: {'yes' if d['diverges'] else 'NO'} "
-        f"(||E_t|| = {fmt(d['error_norm_m'])} m).",
-        "",
-    ])
+    return "\n".join(
+        [
+            f"# {name}: analysis predictions beside co-simulation (spatial ILC, spring human)",
+            "",
+            f"K_h = {r['K_h_N_per_m']} N/m, lambda = {r['lambda_m_per_N']} m/N, lambda K_h = {r['lambda_Kh']:.6g}.",
+            "",
+            "| check | predicted | measured (co-simulation) | relative difference |",
+            "|---|---|---|---|",
+            f"| contraction per iteration, ||E_t+1|| / ||E_t|| | {c['predicted']:.6f} | {fmt(c['measured'])} | "
+            f"{c['max_relative_difference']:.2e} (max) |",
+            f"| growth per iteration at lambda K_h = {d['lambda_Kh']} | {d['predicted_growth']:.6f} | "
+            f"{fmt(d['measured_growth'])} | {d['max_relative_difference']:.2e} (max) |",
+            f"| noise floor: std of E with sigma = {n['sigma_N']} N | {n['predicted_std_m'] * 1e3:.4f} mm | "
+            f"{n['measured_std_m'] * 1e3:.4f} mm ({n['samples']} samples, iterations "
+            f"{n['iterations_used'][0]}-{n['iterations_used'][1]}) | {n['relative_difference']:.2%} |",
+            f"| where scalar K_h breaks: x random walk after {r['x_random_walk']['iterations']} iterations "
+            f"(same_x human: no stiffness along x) | {r['x_random_walk']['predicted_std_m'] * 1e3:.4f} mm | "
+            f"{r['x_random_walk']['measured_std_m'] * 1e3:.4f} mm | {r['x_random_walk']['relative_difference']:.2%} |",
+            "",
+            f"Divergence observed where predicted: {'yes' if d['diverges'] else 'NO'} "
+            f"(||E_t|| = {fmt(d['error_norm_m'])} m).",
+            "",
+        ]
+    )
 
 
 def write_crosscheck(name: str, r: dict, out_dir: Path) -> Path:

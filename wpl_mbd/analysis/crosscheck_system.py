@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
-from ..build import BuiltSystem, scenario_bindings
+from ..assembly import BuiltSystem, scenario_bindings
 from ..components.protocol import Component, ComponentDescription, Port
 from ..config.system_file import load_system_file
 from ..cosim import Connection, Master, System
@@ -51,8 +51,10 @@ class ForceStepBench(Component):
     description = ComponentDescription(
         kind="force_step_bench",
         inputs=tuple(Port(f"in_force_{a}_N", "N", f"human force {a}", 0.0) for a in AXES),
-        outputs=(*(Port(f"ref_pos_{a}_m", "m", f"held reference {a}") for a in AXES),
-                 *(Port(f"force_{a}_N", "N", f"human force + step {a}") for a in AXES)),
+        outputs=(
+            *(Port(f"ref_pos_{a}_m", "m", f"held reference {a}") for a in AXES),
+            *(Port(f"force_{a}_N", "N", f"human force + step {a}") for a in AXES),
+        ),
         feedthrough=frozenset((f"in_force_{a}_N", f"force_{a}_N") for a in AXES),
         description="reference hold and force step for crosscheck runs",
     )
@@ -81,8 +83,17 @@ class ForceStepBench(Component):
         self.t = t + h
 
 
-def _bench_run(system_file: Path, robot_over: dict, human_model: str, human_over: dict, step_N, run_s: float,
-               sensor_over: dict | None = None, track: bool = False, start_m=None) -> np.ndarray:
+def _bench_run(
+    system_file: Path,
+    robot_over: dict,
+    human_model: str,
+    human_over: dict,
+    step_N,
+    run_s: float,
+    sensor_over: dict | None = None,
+    track: bool = False,
+    start_m=None,
+) -> np.ndarray:
     """Run robot + human (+ sensor) + bench for ``run_s``; returns (t, pos xyz) rows at every step."""
     from ..components.dart_sawyer import DartSawyer
     from ..components.fmu import FmuComponent
@@ -146,8 +157,14 @@ def _bench_run(system_file: Path, robot_over: dict, human_model: str, human_over
 def _row(name, predicted, measured, tol, why=""):
     rel = abs(measured - predicted) / abs(predicted) if predicted not in (0, None) and np.isfinite(predicted) else None
     ok = rel is not None and rel <= tol
-    return {"check": name, "predicted": predicted, "measured": measured, "relative_difference": rel,
-            "verdict": "agree" if ok else ("differ: " + why if why else "differ"), "agree": ok}
+    return {
+        "check": name,
+        "predicted": predicted,
+        "measured": measured,
+        "relative_difference": rel,
+        "verdict": "agree" if ok else ("differ: " + why if why else "differ"),
+        "agree": ok,
+    }
 
 
 def check_ilc_contraction(system_file: Path, params, extra: dict, tol: float) -> dict:
@@ -167,15 +184,21 @@ def check_ilc_contraction(system_file: Path, params, extra: dict, tol: float) ->
     measured = [float(np.linalg.norm(b) / np.linalg.norm(a)) for a, b in zip(E, E[1:])]
     lam, K = float(params.lambda_), float(params.K_h)
     independent = abs(1 - lam * K)
-    lm = pf.lifted_map(params.compliant if params.mode == "compliant" else params.tracking, params.human(
-        params.human_stiffness_N_per_m), lam, K, (x_end - scenario.path.x_start_m) / (n_wp - 1), n_wp,
-        scenario.planner.speed_m_per_s)
+    lm = pf.lifted_map(
+        params.compliant if params.mode == "compliant" else params.tracking,
+        params.human(params.human_stiffness_N_per_m),
+        lam,
+        K,
+        (x_end - scenario.path.x_start_m) / (n_wp - 1),
+        n_wp,
+        scenario.planner.speed_m_per_s,
+    )
     # the prediction: Eq. 12 with the arrival forces of the linear robot-human model driven by the planner
     # and the follow-mode human (dampers included), from each measured W_t
     human = params.human(params.human_stiffness_N_per_m)
     robot_m = params.compliant if params.mode == "compliant" else params.tracking
     yd = lambda W: g.y(W[:, 0])  # noqa: E731
-    predicted, static = [], []
+    predicted = []
     for rec in run.records[:-1]:
         W = rec.summary.waypoints
         e = W[:, 1] - yd(W)
@@ -186,23 +209,40 @@ def check_ilc_contraction(system_file: Path, params, extra: dict, tol: float) ->
         predicted.append(float(np.linalg.norm(e + lam * F) / np.linalg.norm(e)))
     rows = []
     for i, m in enumerate(measured):
-        row = _row(f"ILC contraction, iteration {i + 1} -> {i + 2} (Eq. 12 with the model's arrival forces)",
-                   predicted[i], m, tol, "the sensor noise and quantisation, and the x-y coupling of Lambda")
+        row = _row(
+            f"ILC contraction, iteration {i + 1} -> {i + 2} (Eq. 12 with the model's arrival forces)",
+            predicted[i],
+            m,
+            tol,
+            "the sensor noise and quantisation, and the x-y coupling of Lambda",
+        )
         row["static_K_h"] = independent
         rows.append(row)
-    return {"rows": rows, "errors_m": [e.tolist() for e in E], "measured": measured, "predicted": independent,
-            "predicted_lifted": predicted, "lifted_spectral_radius": lm["spectral_radius_lifted"], "run_error": run.error}
+    return {
+        "rows": rows,
+        "errors_m": [e.tolist() for e in E],
+        "measured": measured,
+        "predicted": independent,
+        "predicted_lifted": predicted,
+        "lifted_spectral_radius": lm["spectral_radius_lifted"],
+        "run_error": run.error,
+    }
 
 
 def _fit_damped(t, y):
     """y = c + A e^{-sigma t} cos(w t + phi): (sigma, w)."""
-    c0 = float(np.mean(y[-len(y) // 5:]))
+    c0 = float(np.mean(y[-len(y) // 5 :]))
     A0 = float(y[0] - c0)
     # initial guess of w from zero crossings of y - c0
     z = np.nonzero(np.diff(np.sign(y - c0)))[0]
     w0 = math.pi / float(np.mean(np.diff(t[z]))) if z.size > 2 else 10.0
-    popt, _ = curve_fit(lambda t, c, A, s, w, p: c + A * np.exp(-s * t) * np.cos(w * t + p), t, y,
-                        p0=[c0, A0, 5.0, w0, 0.0], maxfev=20000)
+    popt, _ = curve_fit(
+        lambda t, c, A, s, w, p: c + A * np.exp(-s * t) * np.cos(w * t + p),
+        t,
+        y,
+        p0=[c0, A0, 5.0, w0, 0.0],
+        maxfev=20000,
+    )
     return abs(popt[2]), abs(popt[3])
 
 
@@ -236,11 +276,20 @@ def check_poles(system_file: Path, params, extra: dict, tol: float) -> dict:
     y_pred = np.zeros_like(t)
     _, y_pred[on] = signal.step((5.0 * np.asarray(Zd, float), den), T=t[on] - t[on][0])
     why = "the DART arm is not a point mass (Lambda varies with the motion, orientation and posture tasks couple)"
-    return {"rows": [_row("closed-loop dominant natural frequency [rad/s]", wn_p, wn_m, tol, why),
-                     _row("closed-loop dominant damping ratio", zeta_p, zeta_m, tol, why)],
-            "H_e_kg": H, "direction": u.tolist(), "predicted_poles": [complex(p) for p in poles],
-            "fit_sigma": sigma, "fit_wd": wd, "t": t.tolist()[::10], "response_m": y.tolist()[::10],
-            "predicted_response_m": y_pred.tolist()[::10]}
+    return {
+        "rows": [
+            _row("closed-loop dominant natural frequency [rad/s]", wn_p, wn_m, tol, why),
+            _row("closed-loop dominant damping ratio", zeta_p, zeta_m, tol, why),
+        ],
+        "H_e_kg": H,
+        "direction": u.tolist(),
+        "predicted_poles": [complex(p) for p in poles],
+        "fit_sigma": sigma,
+        "fit_wd": wd,
+        "t": t.tolist()[::10],
+        "response_m": y.tolist()[::10],
+        "predicted_response_m": y_pred.tolist()[::10],
+    }
 
 
 def _grows(rec: np.ndarray, axis: int, run_s: float) -> bool:
@@ -249,15 +298,22 @@ def _grows(rec: np.ndarray, axis: int, run_s: float) -> bool:
     t, y = rec[:, 0], rec[:, 1 + axis]
     if t[-1] < run_s - 0.01 or not np.all(np.isfinite(y)):
         return True
-    y = y - np.median(y[-y.size // 4:])
+    y = y - np.median(y[-y.size // 4 :])
     n = y.size
-    a = np.max(np.abs(y[n // 2: 3 * n // 4]))
-    b = np.max(np.abs(y[3 * n // 4:]))
+    a = np.max(np.abs(y[n // 2 : 3 * n // 4]))
+    b = np.max(np.abs(y[3 * n // 4 :]))
     return bool((b > 1.05 * a and b > 1e-6) or b > 0.5 * np.max(np.abs(y)))
 
 
-def check_delays(system_file: Path, params, extra: dict, tol: float, run_s: float = 1.5,
-                 stiff_spring_N_per_m: float = 20000.0, bisections: int = 3) -> dict:
+def check_delays(
+    system_file: Path,
+    params,
+    extra: dict,
+    tol: float,
+    run_s: float = 1.5,
+    stiff_spring_N_per_m: float = 20000.0,
+    bisections: int = 3,
+) -> dict:
     rows, runs = [], []
     built = extra["built"]
     robot = built.system.components["robot"]
@@ -269,16 +325,28 @@ def check_delays(system_file: Path, params, extra: dict, tol: float, run_s: floa
         Lmax = float(np.max(np.abs(np.polyval(d.Q, 1j * w) / np.polyval(d.P, 1j * w))))
         stable_all = []
         for delay in (0.15, 0.5, 1.0):
-            rec = _bench_run(Path(system_file), {}, "msd_human_delayed",
-                             {"reaction_delay_s": delay, "progression_mode": 1}, [5.0, 0.0, 0.0], 3.0)
+            rec = _bench_run(
+                Path(system_file),
+                {},
+                "msd_human_delayed",
+                {"reaction_delay_s": delay, "progression_mode": 1},
+                [5.0, 0.0, 0.0],
+                3.0,
+            )
             stable_all.append(not _grows(rec, 0, 3.0))
             runs.append({"reaction_delay_s": delay, "stable": stable_all[-1]})
-        rows.append({"check": "human reaction delay: stable for every delay (max abs L_reaction "
-                              f"= {Lmax:.3g} < 1)" if Lmax < 1 else "human reaction delay",
-                     "predicted": "stable for every delay" if Lmax < 1 else "finite",
-                     "measured": f"stable at {[r['reaction_delay_s'] for r in runs if r['stable']]} s",
-                     "relative_difference": None, "agree": bool(Lmax < 1 and all(stable_all)),
-                     "verdict": "agree" if Lmax < 1 and all(stable_all) else "differ"})
+        rows.append(
+            {
+                "check": f"human reaction delay: stable for every delay (max abs L_reaction = {Lmax:.3g} < 1)"
+                if Lmax < 1
+                else "human reaction delay",
+                "predicted": "stable for every delay" if Lmax < 1 else "finite",
+                "measured": f"stable at {[r['reaction_delay_s'] for r in runs if r['stable']]} s",
+                "relative_difference": None,
+                "agree": bool(Lmax < 1 and all(stable_all)),
+                "verdict": "agree" if Lmax < 1 and all(stable_all) else "differ",
+            }
+        )
     # (b) tracking + stiff spring: sampled-data critical sensor delay vs bisection on delay_s
     # at the path point of zero slope (a spring towards y_d(X_x) couples x into y elsewhere: dy_d/dx up to 2),
     # the mode at sqrt(k / H_e) is along y with x and z free at that frequency: H_e = 1 / (Lambda^-1)_yy
@@ -289,19 +357,35 @@ def check_delays(system_file: Path, params, extra: dict, tol: float, run_s: floa
     slope = np.abs(np.gradient(g.y(xs), xs))
     x0 = float(xs[np.argmin(slope)])
     start = [x0, float(g.y(np.array([x0]))[0]), extra["scenario"].path.plane_z_m]
-    probe = DartSawyer("probe", **{**robot.parameters, "start_x_m": start[0], "start_y_m": start[1],
-                                   "start_z_m": start[2]})
+    probe = DartSawyer(
+        "probe", **{**robot.parameters, "start_x_m": start[0], "start_y_m": start[1], "start_z_m": start[2]}
+    )
     lam = probe.model.task_mass_matrix(probe.q_start)
     Hy = float(1.0 / np.linalg.inv(lam)[1, 1])
     r = mg.RobotImpedance(Hy, params.compliant.stiffness_N_per_m, params.compliant.damping_Ns_per_m)
-    loop = sd.SampledLoop(r, mg.HumanArm(0.0, 0.0, stiff_spring_N_per_m), "tracking", params.control_period_s,
-                          params.sensor_rate_Hz, 0.0, exchange="cosim")
+    loop = sd.SampledLoop(
+        r,
+        mg.HumanArm(0.0, 0.0, stiff_spring_N_per_m),
+        "tracking",
+        params.control_period_s,
+        params.sensor_rate_Hz,
+        0.0,
+        exchange="cosim",
+    )
     pred = sd.critical_sensor_delay_fine_s(loop, 0.1)
 
     def unstable(delay):
-        rec = _bench_run(Path(system_file), {"mode": "tracking"}, "spring_human",
-                         {"stiffness_N_per_m": stiff_spring_N_per_m, "target_mode": 0}, [0.0, 2.0, 0.0], run_s,
-                         {"delay_s": delay, "noise_sigma_N": 0.0}, track=True, start_m=start)
+        rec = _bench_run(
+            Path(system_file),
+            {"mode": "tracking"},
+            "spring_human",
+            {"stiffness_N_per_m": stiff_spring_N_per_m, "target_mode": 0},
+            [0.0, 2.0, 0.0],
+            run_s,
+            {"delay_s": delay, "noise_sigma_N": 0.0},
+            track=True,
+            start_m=start,
+        )
         u = _grows(rec, 1, run_s)
         runs.append({"sensor_delay_s": delay, "unstable": u})
         return u
@@ -326,16 +410,23 @@ def check_delays(system_file: Path, params, extra: dict, tol: float, run_s: floa
             else:
                 lo = mid
         measured = 0.5 * (lo + hi) if lo_ok and hi_ok else math.nan
-        row = _row(f"critical F/T delay [s], tracking mode, spring {stiff_spring_N_per_m:g} N/m at x = {x0:.3g} m "
-                   f"(sampled data, H_e = {Hy:.3g} kg)", pred, measured,
-                   max(tol, params.control_period_s / pred, 0.5 * (hi - lo) / pred),
-                   "more than one control sample apart")
+        row = _row(
+            f"critical F/T delay [s], tracking mode, spring {stiff_spring_N_per_m:g} N/m at x = {x0:.3g} m "
+            f"(sampled data, H_e = {Hy:.3g} kg)",
+            pred,
+            measured,
+            max(tol, params.control_period_s / pred, 0.5 * (hi - lo) / pred),
+            "more than one control sample apart",
+        )
         row["bracket_s"] = [lo, hi]
-        row["tolerance"] = (f"{100 * tol:g} % or one control sample ({params.control_period_s * 1e3:g} ms, the "
-                            "resolution of a critical delay stated in samples)")
+        row["tolerance"] = (
+            f"{100 * tol:g} % or one control sample ({params.control_period_s * 1e3:g} ms, the "
+            "resolution of a critical delay stated in samples)"
+        )
         if row["agree"] and row["relative_difference"] > tol:
-            row["verdict"] = (f"agree within one control sample ({(measured - pred) / params.control_period_s:.2f} "
-                              "samples apart)")
+            row["verdict"] = (
+                f"agree within one control sample ({(measured - pred) / params.control_period_s:.2f} samples apart)"
+            )
         rows.append(row)
     return {"rows": rows, "runs": runs}
 
@@ -343,8 +434,12 @@ def check_delays(system_file: Path, params, extra: dict, tol: float, run_s: floa
 def crosscheck_system(system_file, tolerance: float = 0.05) -> dict:
     system_file = Path(system_file)
     params, src, extra = system_analysis_params(system_file)
-    out = {"system_file": str(system_file), "tolerance": tolerance, "K_h_N_per_m": float(params.K_h),
-           "lambda_m_per_N": float(params.lambda_)}
+    out = {
+        "system_file": str(system_file),
+        "tolerance": tolerance,
+        "K_h_N_per_m": float(params.K_h),
+        "lambda_m_per_N": float(params.lambda_),
+    }
     out["ilc"] = check_ilc_contraction(system_file, params, extra, tolerance)
     out["poles"] = check_poles(system_file, params, extra, tolerance)
     out["delays"] = check_delays(system_file, params, extra, tolerance)
@@ -361,20 +456,32 @@ def _f(v):
 
 
 def crosscheck_system_markdown(r: dict) -> str:
-    L = [f"# {r['system_file']}: analysis predictions beside the co-simulation", "",
-         f"K_h (system, static) = {r['K_h_N_per_m']:.4g} N/m, lambda = {r['lambda_m_per_N']:g} m/N; tolerance "
-         f"{100 * r['tolerance']:g} %.", "",
-         "| check | predicted | measured (co-simulation) | relative difference | verdict |", "|---|---|---|---|---|"]
+    L = [
+        f"# {r['system_file']}: analysis predictions beside the co-simulation",
+        "",
+        f"K_h (system, static) = {r['K_h_N_per_m']:.4g} N/m, lambda = {r['lambda_m_per_N']:g} m/N; tolerance "
+        f"{100 * r['tolerance']:g} %.",
+        "",
+        "| check | predicted | measured (co-simulation) | relative difference | verdict |",
+        "|---|---|---|---|---|",
+    ]
     for row in r["rows"]:
         rel = row["relative_difference"]
-        L.append(f"| {row['check']} | {_f(row['predicted'])} | {_f(row['measured'])} | "
-                 f"{'-' if rel is None else f'{100 * rel:.2f} %'} | {row['verdict']} |")
-    L += ["", f"Static |1 - lambda K_h| = {r['ilc']['predicted']:.4g}; lifted-map spectral radius for the shortened "
-          f"path {r['ilc']['lifted_spectral_radius']:.4g}.",
-          f"Pole fit: H_e = {r['poles']['H_e_kg']:.4g} kg along {np.round(r['poles']['direction'], 3).tolist()}, "
-          f"fitted sigma = {r['poles']['fit_sigma']:.4g} 1/s, omega_d = {r['poles']['fit_wd']:.4g} rad/s "
-          "(figure: crosscheck_step.png).", "", "Delay runs: " + "; ".join(
-              ", ".join(f"{k} {v}" for k, v in run.items()) for run in r["delays"]["runs"]), ""]
+        L.append(
+            f"| {row['check']} | {_f(row['predicted'])} | {_f(row['measured'])} | "
+            f"{'-' if rel is None else f'{100 * rel:.2f} %'} | {row['verdict']} |"
+        )
+    L += [
+        "",
+        f"Static |1 - lambda K_h| = {r['ilc']['predicted']:.4g}; lifted-map spectral radius for the shortened "
+        f"path {r['ilc']['lifted_spectral_radius']:.4g}.",
+        f"Pole fit: H_e = {r['poles']['H_e_kg']:.4g} kg along {np.round(r['poles']['direction'], 3).tolist()}, "
+        f"fitted sigma = {r['poles']['fit_sigma']:.4g} 1/s, omega_d = {r['poles']['fit_wd']:.4g} rad/s "
+        "(figure: crosscheck_step.png).",
+        "",
+        "Delay runs: " + "; ".join(", ".join(f"{k} {v}" for k, v in run.items()) for run in r["delays"]["runs"]),
+        "",
+    ]
     return "\n".join(L)
 
 
@@ -389,8 +496,9 @@ def write_crosscheck_system(r: dict, out_dir) -> Path:
     fig, ax = _new_figure(1, 3, (14.0, 4.0))
     p = r["poles"]
     ax[0, 0].plot(p["t"], np.asarray(p["response_m"]) * 1e3, label="co-simulation (DART + FMU)")
-    ax[0, 0].plot(p["t"], np.asarray(p["predicted_response_m"]) * 1e3, "r--",
-                  label=f"model, H_e = {p['H_e_kg']:.3g} kg")
+    ax[0, 0].plot(
+        p["t"], np.asarray(p["predicted_response_m"]) * 1e3, "r--", label=f"model, H_e = {p['H_e_kg']:.3g} kg"
+    )
     ax[0, 0].legend(fontsize=7)
     ax[0, 0].set_xlabel("t [s]")
     ax[0, 0].set_ylabel("displacement along the step [mm]")
@@ -398,8 +506,12 @@ def write_crosscheck_system(r: dict, out_dir) -> Path:
     ax[0, 0].grid(True, lw=0.3)
     e = r["ilc"]["errors_m"]
     ax[0, 1].semilogy(range(len(e)), [np.linalg.norm(x) for x in e], "o-", label="measured ||E_t||")
-    ax[0, 1].semilogy(range(len(e)), [np.linalg.norm(e[0]) * r["ilc"]["predicted"] ** k for k in range(len(e))],
-                      "k:", label="|1 - lambda K_h|^t (independent waypoints)")
+    ax[0, 1].semilogy(
+        range(len(e)),
+        [np.linalg.norm(e[0]) * r["ilc"]["predicted"] ** k for k in range(len(e))],
+        "k:",
+        label="|1 - lambda K_h|^t (independent waypoints)",
+    )
     pl = [np.linalg.norm(e[0])]
     for q in r["ilc"]["predicted_lifted"]:
         pl.append(pl[-1] * q)
@@ -411,8 +523,12 @@ def write_crosscheck_system(r: dict, out_dir) -> Path:
     runs = [x for x in r["delays"]["runs"] if "sensor_delay_s" in x]
     rows = [x for x in r["delays"]["rows"] if "bracket_s" in x]
     if runs:
-        a.plot([x["sensor_delay_s"] * 1e3 for x in runs], [1 if x["unstable"] else 0 for x in runs], "o",
-               label="co-simulated runs (1 = unstable)")
+        a.plot(
+            [x["sensor_delay_s"] * 1e3 for x in runs],
+            [1 if x["unstable"] else 0 for x in runs],
+            "o",
+            label="co-simulated runs (1 = unstable)",
+        )
     if rows:
         a.axvline(rows[0]["predicted"] * 1e3, color="r", ls="--", label="sampled-data critical delay")
     a.set_xlabel("F/T sensor delay_s [ms]")

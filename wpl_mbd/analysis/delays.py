@@ -42,13 +42,13 @@ LOCATIONS = ("human_force", "human_spring_damper_force", "robot_impedance_force"
 
 WHERE = {
     "human_force": "on the human's force on the robot (spring-damper force of the human model; with a rigid "
-                   "grip its inertia too), F_h(t - T)",
+    "grip its inertia too), F_h(t - T)",
     "human_spring_damper_force": "rigid grip: on the arm's spring-damper force d_h X' + k_h X only, the hand's "
-                                 "inertia moving with the robot (neuromuscular delay)",
+    "inertia moving with the robot (neuromuscular delay)",
     "robot_impedance_force": "on the robot's impedance force K_p e + K_v e' (control computation or bus delay)",
     "measured_force": "on the measured force the robot cancels (F/T reading later than its nominal delay)",
     "human_reaction": "on the robot position the human perceives (arm spring-damper towards X(t - T); "
-                      "msd_human_delayed reaction_delay_s, along the path direction in follow mode)",
+    "msd_human_delayed reaction_delay_s, along the path direction in follow mode)",
 }
 
 
@@ -73,8 +73,9 @@ def _R(robot: RobotImpedance) -> np.ndarray:
     return np.array([robot.mass_kg, robot.damping_Ns_per_m, robot.stiffness_N_per_m], dtype=float)
 
 
-def delay_loops(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                compliant_uses_measured_force: bool = False) -> dict[str, DelayLoop]:
+def delay_loops(
+    mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor, compliant_uses_measured_force: bool = False
+) -> dict[str, DelayLoop]:
     """The delay locations that act in ``mode`` (see the module docstring), by name."""
     pm, pa = np.polymul, np.polyadd
     R = _R(robot)
@@ -94,19 +95,25 @@ def delay_loops(mode: str, robot: RobotImpedance, human: HumanArm, sensor: Force
     if human.rigid and human.mass_kg > 0 and not sensed:
         Ms2 = np.array([human.mass_kg, 0.0, 0.0])
         out["human_spring_damper_force"] = DelayLoop(
-            "human_spring_damper_force", WHERE["human_spring_damper_force"], pa(R, Ms2),
-            np.array([human.damping_Ns_per_m, human.stiffness_N_per_m]))
+            "human_spring_damper_force",
+            WHERE["human_spring_damper_force"],
+            pa(R, Ms2),
+            np.array([human.damping_Ns_per_m, human.stiffness_N_per_m]),
+        )
     Hs2 = np.array([robot.mass_kg, 0.0, 0.0])
     out["robot_impedance_force"] = DelayLoop(
-        "robot_impedance_force", WHERE["robot_impedance_force"], pa(pm(Hs2, Fd), Fn),
-        pm(np.array([robot.damping_Ns_per_m, robot.stiffness_N_per_m]), Fd))
+        "robot_impedance_force",
+        WHERE["robot_impedance_force"],
+        pa(pm(Hs2, Fd), Fn),
+        pm(np.array([robot.damping_Ns_per_m, robot.stiffness_N_per_m]), Fd),
+    )
     if sensed:
         if mode == "tracking":  # (R + Z_h) - Z_h S e^{-sT} = 0
-            out["measured_force"] = DelayLoop("measured_force", WHERE["measured_force"],
-                                              pm(pa(pm(R, Zd), Zn), dS), -pm(Zn, nS))
+            out["measured_force"] = DelayLoop(
+                "measured_force", WHERE["measured_force"], pm(pa(pm(R, Zd), Zn), dS), -pm(Zn, nS)
+            )
         else:  # admittance: R X = Z_h S e^{-sT} X... the robot moves with the measured force
-            out["measured_force"] = DelayLoop("measured_force", WHERE["measured_force"], pm(pm(R, Zd), dS),
-                                              pm(Zn, nS))
+            out["measured_force"] = DelayLoop("measured_force", WHERE["measured_force"], pm(pm(R, Zd), dS), pm(Zn, nS))
     if not human.rigid:
         M = np.array([human.mass_kg, 0.0, 0.0])
         A = np.array([human.damping_Ns_per_m, human.stiffness_N_per_m])
@@ -123,8 +130,14 @@ def delay_loops(mode: str, robot: RobotImpedance, human: HumanArm, sensor: Force
     return out
 
 
-def location_margins(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                     compliant_uses_measured_force: bool = False, control_rate_Hz: float = 1000.0) -> dict:
+def location_margins(
+    mode: str,
+    robot: RobotImpedance,
+    human: HumanArm,
+    sensor: ForceSensor,
+    compliant_uses_measured_force: bool = False,
+    control_rate_Hz: float = 1000.0,
+) -> dict:
     """Margins per delay location, with the Nyquist frequency of the sampled signal in each loop
     (the sensor's for a loop through the measured force, else the control rate's)."""
     sensed = mode == "tracking" or compliant_uses_measured_force

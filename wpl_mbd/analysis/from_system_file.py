@@ -33,13 +33,20 @@ from .report import AnalysisParams
 
 #: keys of a system file's [analysis] table and the AnalysisParams field each sets
 OVERRIDES = {
-    "robot_mass_kg": "robot_mass_kg", "robot_stiffness_N_per_m": "robot_stiffness_N_per_m",
-    "robot_damping_N_s_per_m": "robot_damping_Ns_per_m", "human_mass_kg": "human_mass_kg",
-    "human_damping_N_s_per_m": "human_damping_Ns_per_m", "human_stiffness_N_per_m": "human_stiffness_N_per_m",
+    "robot_mass_kg": "robot_mass_kg",
+    "robot_stiffness_N_per_m": "robot_stiffness_N_per_m",
+    "robot_damping_N_s_per_m": "robot_damping_Ns_per_m",
+    "human_mass_kg": "human_mass_kg",
+    "human_damping_N_s_per_m": "human_damping_Ns_per_m",
+    "human_stiffness_N_per_m": "human_stiffness_N_per_m",
     "contact_stiffness_N_per_m": "human_contact_stiffness_N_per_m",
     "contact_damping_N_s_per_m": "human_contact_damping_Ns_per_m",
-    "sensor_rate_Hz": "sensor_rate_Hz", "sensor_delay_s": "sensor_delay_s", "sensor_sigma_N": "sensor_sigma_N",
-    "mode": "mode", "stiffness_interval_N_per_m": "K_h_interval", "ilc_stiffness_N_per_m": "K_h",
+    "sensor_rate_Hz": "sensor_rate_Hz",
+    "sensor_delay_s": "sensor_delay_s",
+    "sensor_sigma_N": "sensor_sigma_N",
+    "mode": "mode",
+    "stiffness_interval_N_per_m": "K_h_interval",
+    "ilc_stiffness_N_per_m": "K_h",
 }
 
 MSD_MODELS = ("msd_human", "msd_human_delayed")
@@ -94,10 +101,10 @@ def check_overrides(table: dict, file: str) -> dict:
 
 def system_analysis_params(path: str | Path) -> tuple[AnalysisParams, dict, dict]:
     """(params, provenance, extra) of the system file at ``path`` (see the module docstring)."""
-    from ..build import load_system
-    from ..config.system_file import load_system_file
+    from ..assembly import load_system
     from ..components.dart_sawyer import DartSawyer
     from ..components.spring_human import SpringHuman
+    from ..config.system_file import load_system_file
 
     path = Path(path)
     spec0, _ = load_system_file(path)
@@ -122,10 +129,13 @@ def system_analysis_params(path: str | Path) -> tuple[AnalysisParams, dict, dict
     if cfg.kind == "fmu" and Path(cfg.model).stem in MSD_MODELS:
         hp = _component_params(human)
         set_keys = set(cfg.parameters)
-        for key, field in (("hand_mass_kg", "human_mass_kg"), ("damping_N_s_per_m", "human_damping_Ns_per_m"),
-                           ("stiffness_N_per_m", "human_stiffness_N_per_m"),
-                           ("contact_stiffness_N_per_m", "human_contact_stiffness_N_per_m"),
-                           ("contact_damping_N_s_per_m", "human_contact_damping_Ns_per_m")):
+        for key, field in (
+            ("hand_mass_kg", "human_mass_kg"),
+            ("damping_N_s_per_m", "human_damping_Ns_per_m"),
+            ("stiffness_N_per_m", "human_stiffness_N_per_m"),
+            ("contact_stiffness_N_per_m", "human_contact_stiffness_N_per_m"),
+            ("contact_damping_N_s_per_m", "human_contact_damping_Ns_per_m"),
+        ):
             fields[field] = float(hp[key])
             src[field] = f"{where}.parameters.{key}" + ("" if key in set_keys else f" (FMU {cfg.model} start value)")
         extra["human_model"] = f"{cfg.model} (hand mass on arm spring-damper, contact spring-damper)"
@@ -138,14 +148,21 @@ def system_analysis_params(path: str | Path) -> tuple[AnalysisParams, dict, dict
         src["human_stiffness_N_per_m"] = f"{where}.parameters.stiffness_N_per_m"
         extra["human_model"] = f"{cfg.model} (spring, Eq. 4)"
     else:
-        raise ConfigError(str(path), "components.human.model", cfg.model,
-                          "a human the analysis models: msd_human, msd_human_delayed, spring_human")
+        raise ConfigError(
+            str(path),
+            "components.human.model",
+            cfg.model,
+            "a human the analysis models: msd_human, msd_human_delayed, spring_human",
+        )
     # ---- sensor ------------------------------------------------------------------------------
     sensor = comps.get("sensor")
     if sensor is not None and spec.components["sensor"].kind == "fmu":
         sp = _component_params(sensor)
-        for key, field in (("sample_rate_Hz", "sensor_rate_Hz"), ("delay_s", "sensor_delay_s"),
-                           ("noise_sigma_N", "sensor_sigma_N")):
+        for key, field in (
+            ("sample_rate_Hz", "sensor_rate_Hz"),
+            ("delay_s", "sensor_delay_s"),
+            ("noise_sigma_N", "sensor_sigma_N"),
+        ):
             fields[field] = float(sp[key])
             src[field] = f"{path.name} components.sensor.parameters.{key}"
     else:
@@ -160,15 +177,18 @@ def system_analysis_params(path: str | Path) -> tuple[AnalysisParams, dict, dict
         fields["control_period_s"] = float(rp["control_period_s"])
         src["mode"] = f"{path.name} components.robot.parameters.mode"
         for key in ("stiffness_xy_N_per_m", "damping_xy_N_s_per_m"):
-            src[f"robot.{key}"] = (f"{path.name} components.robot.parameters.{key}"
-                                   + ("" if key in spec.components["robot"].parameters else " (DART Sawyer default)"))
+            src[f"robot.{key}"] = f"{path.name} components.robot.parameters.{key}" + (
+                "" if key in spec.components["robot"].parameters else " (DART Sawyer default)"
+            )
         lam = task_mass_along_path(robot, scenario)
         extra["task_mass"] = lam
         lo, hi = float(np.min(lam["eig_min_kg"])), float(np.max(lam["eig_max_kg"]))
         fields["robot_mass_range_kg"] = (lo, hi)
         fields["robot_gains"] = (kp, kv)
-        src["robot_mass_kg"] = (f"DART Sawyer Lambda along the desired path: eigenvalues of its x-y block in "
-                                f"[{lo:.3g}, {hi:.3g}] kg; worst case taken")
+        src["robot_mass_kg"] = (
+            f"DART Sawyer Lambda along the desired path: eigenvalues of its x-y block in "
+            f"[{lo:.3g}, {hi:.3g}] kg; worst case taken"
+        )
     else:
         src["robot_mass_kg"] = "scenario [analysis] robot_mass_kg (ideal robot: no Lambda)"
     # ---- overrides (checked before any component was built) ---------------------------------
@@ -196,9 +216,18 @@ def _assemble(base: AnalysisParams, f: dict, src: dict) -> AnalysisParams:
     import dataclasses
 
     kw = {}
-    for name in ("human_mass_kg", "human_damping_Ns_per_m", "human_contact_stiffness_N_per_m",
-                 "human_contact_damping_Ns_per_m", "sensor_rate_Hz", "sensor_delay_s", "sensor_sigma_N", "mode",
-                 "control_period_s", "K_h_interval"):
+    for name in (
+        "human_mass_kg",
+        "human_damping_Ns_per_m",
+        "human_contact_stiffness_N_per_m",
+        "human_contact_damping_Ns_per_m",
+        "sensor_rate_Hz",
+        "sensor_delay_s",
+        "sensor_sigma_N",
+        "mode",
+        "control_period_s",
+        "K_h_interval",
+    ):
         if name in f:
             kw[name] = f[name]
     k_arm = f.get("human_stiffness_N_per_m", float(base.K_h))
@@ -226,12 +255,16 @@ def _assemble(base: AnalysisParams, f: dict, src: dict) -> AnalysisParams:
         if "robot_gains" in f and mode == "compliant" and f["robot_gains"][0] > 0:
             chain.append(("robot K_p (compliant)", f["robot_gains"][0]))
         kw["K_h"] = 1.0 / sum(1.0 / k for _, k in chain)
-        src["K_h"] = (" in series with ".join(f"{n} {k:g}" for n, k in chain)
-                      + f" = {kw['K_h']:.4g} N/m (static force per unit waypoint error)")
+        src["K_h"] = (
+            " in series with ".join(f"{n} {k:g}" for n, k in chain)
+            + f" = {kw['K_h']:.4g} N/m (static force per unit waypoint error)"
+        )
         if "K_h_interval" not in f and base.K_h_interval is not None:  # the scenario's arm interval, mapped
             rest = sum(1.0 / k for _, k in chain[1:])
             kw["K_h_interval"] = tuple(1.0 / (1.0 / k + rest) for k in base.K_h_interval)
-            src["K_h_interval"] = (f"scenario [analysis] stiffness_interval_N_per_m {list(base.K_h_interval)} "
-                                   f"(arm), through the same series chain: [{kw['K_h_interval'][0]:.4g}, "
-                                   f"{kw['K_h_interval'][1]:.4g}] N/m")
+            src["K_h_interval"] = (
+                f"scenario [analysis] stiffness_interval_N_per_m {list(base.K_h_interval)} "
+                f"(arm), through the same series chain: [{kw['K_h_interval'][0]:.4g}, "
+                f"{kw['K_h_interval'][1]:.4g}] N/m"
+            )
     return dataclasses.replace(base, **kw)

@@ -44,8 +44,8 @@ reported, but it does not cancel like terms, so it is not relied on.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -82,8 +82,18 @@ __all__ = [
 # Exact polynomial expansion in CasADi
 # --------------------------------------------------------------------------------------------
 
-_POLY_OPS = {ca.OP_ASSIGN, ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_NEG, ca.OP_SQ, ca.OP_TWICE,
-             ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT}
+_POLY_OPS = {
+    ca.OP_ASSIGN,
+    ca.OP_ADD,
+    ca.OP_SUB,
+    ca.OP_MUL,
+    ca.OP_NEG,
+    ca.OP_SQ,
+    ca.OP_TWICE,
+    ca.OP_CONST,
+    ca.OP_INPUT,
+    ca.OP_OUTPUT,
+}
 
 
 def is_polynomial(expr: ca.SX) -> bool:
@@ -140,8 +150,12 @@ def expand_polynomial(expr: ca.SX, variables: Sequence[ca.SX] | ca.SX | None = N
             return
         if idx == len(vars_):
             if not e.is_constant():
-                raise ConfigError(_WHERE, "variables", [str(v) for v in vars_],
-                                  f"all symbols of the expression (left over: {ca.symvar(e)})")
+                raise ConfigError(
+                    _WHERE,
+                    "variables",
+                    [str(v) for v in vars_],
+                    f"all symbols of the expression (left over: {ca.symvar(e)})",
+                )
             val = float(ca.evalf(e))
             if val != 0.0:
                 out[exps] = out.get(exps, 0.0) + val
@@ -197,8 +211,7 @@ class IdentityCheck:
     difference: str = ""
 
 
-def _check_identity(diff: ca.SX, E: ca.SX, variables: list[ca.SX], n_samples: int = 20,
-                    seed: int = 0) -> IdentityCheck:
+def _check_identity(diff: ca.SX, E: ca.SX, variables: list[ca.SX], n_samples: int = 20, seed: int = 0) -> IdentityCheck:
     diff = ca.SX(diff)
     terms = expand_polynomial(diff, variables)
     simp = bool(ca.simplify(diff).is_zero())
@@ -228,6 +241,7 @@ def _check_identity(diff: ca.SX, E: ca.SX, variables: list[ca.SX], n_samples: in
 # Error map E_{t+1} = (I - Lambda K_h) E_t
 # --------------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class ErrorMap:
     """The ILC error map derived symbolically from Eq. 12-13.
@@ -255,8 +269,13 @@ class ErrorMap:
 
     def function(self) -> ca.Function:
         """CasADi Function ``(lam_params, K_params) -> A``."""
-        return ca.Function("ilc_error_map", [ca.vertcat(*self.lam_symbols), ca.vertcat(*self.K_symbols)],
-                           [self.A], ["lam", "K_h"], ["A"])
+        return ca.Function(
+            "ilc_error_map",
+            [ca.vertcat(*self.lam_symbols), ca.vertcat(*self.K_symbols)],
+            [self.A],
+            ["lam", "K_h"],
+            ["A"],
+        )
 
     def evaluate(self, lambda_, K_h) -> np.ndarray:
         """Numeric A for concrete Lambda (scalar / diagonal vector / matrix) and K_h."""
@@ -310,8 +329,8 @@ def derive_error_map(n: int = 1, stiffness: str = "scalar", gain: str = "scalar"
     else:
         K, ks = _sym_matrix("K_h", n, symmetric=True)
         K_syms = tuple(ks)
-    F_t = ca.mtimes(K, W_tar - W_t)                       # Eq. 13
-    W_next = W_t + ca.mtimes(Lam, F_t)                    # Eq. 12
+    F_t = ca.mtimes(K, W_tar - W_t)  # Eq. 13
+    W_next = W_t + ca.mtimes(Lam, F_t)  # Eq. 12
     E_next = ca.substitute(W_next - W_tar, W_t, E + W_tar)  # Eq. 14-15 with E = W - W_tar
     A = ca.jacobian(E_next, E)
     all_vars = list(lam_syms) + list(K_syms) + [E[i] for i in range(n)] + [W_tar[i] for i in range(n)]
@@ -319,14 +338,26 @@ def derive_error_map(n: int = 1, stiffness: str = "scalar", gain: str = "scalar"
     affine_zero = all(not expand_polynomial(r, all_vars) for r in ca.vertsplit(resid))
     closed = ca.SX.eye(n) - ca.mtimes(Lam, K)
     cf_zero = all(not expand_polynomial(d, all_vars) for d in ca.vertsplit(ca.vec(A - closed)))
-    return ErrorMap(n=n, stiffness=stiffness, gain=gain, A=A, E=E, W_tar=W_tar, Lambda=Lam, K_h=K,
-                    lam_symbols=lam_syms, K_symbols=K_syms, affine_residual_zero=affine_zero,
-                    matches_closed_form=cf_zero)
+    return ErrorMap(
+        n=n,
+        stiffness=stiffness,
+        gain=gain,
+        A=A,
+        E=E,
+        W_tar=W_tar,
+        Lambda=Lam,
+        K_h=K,
+        lam_symbols=lam_syms,
+        K_symbols=K_syms,
+        affine_residual_zero=affine_zero,
+        matches_closed_form=cf_zero,
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # Eq. 17 for scalar K_h
 # --------------------------------------------------------------------------------------------
+
 
 def _eq17_parts(n: int):
     emap = derive_error_map(n, "scalar", "scalar")
@@ -334,7 +365,7 @@ def _eq17_parts(n: int):
     P, p_syms = _sym_matrix("P", n, symmetric=True)
     E = emap.E
     E_next = ca.mtimes(emap.A, E)
-    dV = ca.mtimes([E_next.T, P, E_next]) - ca.mtimes([E.T, P, E])     # V(E_{t+1}) - V(E_t)
+    dV = ca.mtimes([E_next.T, P, E_next]) - ca.mtimes([E.T, P, E])  # V(E_{t+1}) - V(E_t)
     Khat = lam * k
     EPE = ca.mtimes([E.T, P, E])
     variables = [lam, k] + [E[i] for i in range(n)] + p_syms
@@ -374,7 +405,7 @@ def commutator_identity_check(n: int = 2) -> IdentityCheck:
     K, k_syms = _sym_matrix("Khat", n, symmetric=True)
     P, p_syms = _sym_matrix("P", n, symmetric=True)
     E = ca.SX.sym("E", n)
-    I = ca.SX.eye(n)
+    I = ca.SX.eye(n)  # noqa: E741 - the identity, as in the equations
     A = I - K
     dV = ca.mtimes([E.T, A.T, P, A, E]) - ca.mtimes([E.T, P, E])
     paper = ca.mtimes([E.T, P, K, K - 2 * I, E])
@@ -387,6 +418,7 @@ def commutator_identity_check(n: int = 2) -> IdentityCheck:
 # --------------------------------------------------------------------------------------------
 # Numeric matrix case
 # --------------------------------------------------------------------------------------------
+
 
 def _as_matrix(x, n: int | None = None, name: str = "matrix") -> np.ndarray:
     a = np.asarray(x, dtype=float)
@@ -502,9 +534,17 @@ def matrix_ilc_analysis(Lambda, K_h, Q=None) -> MatrixILCResult:
         pmin = float(np.min(np.linalg.eigvalsh(P)))
     else:
         P, pmin = None, float("nan")
-    return MatrixILCResult(A=A, K_hat=K_hat, eigenvalues=eig, spectral_radius=rho, converges=rho < 1.0,
-                           P=P, Q=Qm, P_min_eig=pmin,
-                           paper_formula_residual_P_identity=paper_formula_residual(K_hat, np.eye(n)))
+    return MatrixILCResult(
+        A=A,
+        K_hat=K_hat,
+        eigenvalues=eig,
+        spectral_radius=rho,
+        converges=rho < 1.0,
+        P=P,
+        Q=Qm,
+        P_min_eig=pmin,
+        paper_formula_residual_P_identity=paper_formula_residual(K_hat, np.eye(n)),
+    )
 
 
 @dataclass(frozen=True)
@@ -557,10 +597,22 @@ def non_commuting_counterexample() -> NonCommutingCounterexample:
     dv_l = lyapunov_delta_V(A, P_l, E)
     P_r = np.linalg.inv(Lam)
     return NonCommutingCounterexample(
-        Lambda=Lam, K_h=K, K_hat=K_hat, A=A, spectral_radius=rho, converges=rho < 1.0, E=E, P_paper=P,
-        delta_V_true=dv_true, delta_V_paper=dv_paper, residual=dv_true - dv_paper,
+        Lambda=Lam,
+        K_h=K,
+        K_hat=K_hat,
+        A=A,
+        spectral_radius=rho,
+        converges=rho < 1.0,
+        E=E,
+        P_paper=P,
+        delta_V_true=dv_true,
+        delta_V_paper=dv_paper,
+        residual=dv_true - dv_paper,
         paper_form_max_eig=float(np.max(np.linalg.eigvalsh(0.5 * (S_paper + S_paper.T)))),
         true_form_max_eig=float(np.max(np.linalg.eigvalsh(0.5 * (S_true + S_true.T)))),
-        P_lyapunov=P_l, delta_V_lyapunov=dv_l, lyapunov_residual=dv_l + float(E @ E),
-        P_repaired=P_r, repaired_residual=paper_formula_residual(K_hat, P_r),
+        P_lyapunov=P_l,
+        delta_V_lyapunov=dv_l,
+        lyapunov_residual=dv_l + float(E @ E),
+        P_repaired=P_r,
+        repaired_residual=paper_formula_residual(K_hat, P_r),
     )

@@ -34,6 +34,7 @@ import math
 import casadi as ca
 import numpy as np
 
+
 def vertex_maps(Lam: np.ndarray, vertices: list[np.ndarray]) -> list[np.ndarray]:
     """A_i = I - Lambda K_i."""
     n = Lam.shape[0]
@@ -49,8 +50,7 @@ def check_certificate(P: np.ndarray, A_list: list[np.ndarray]) -> dict:
         return {"P_min_eig": float(w[0]), "max_eig_ATPA_minus_P": math.inf, "decay_rate": math.inf}
     Ph = (V * np.sqrt(w)) @ V.T
     Phi = (V / np.sqrt(w)) @ V.T
-    lhs = max(float(np.max(np.linalg.eigvalsh(0.5 * ((A.T @ Ps @ A - Ps) + (A.T @ Ps @ A - Ps).T))))
-              for A in A_list)
+    lhs = max(float(np.max(np.linalg.eigvalsh(0.5 * ((A.T @ Ps @ A - Ps) + (A.T @ Ps @ A - Ps).T)))) for A in A_list)
     rate = max(float(np.linalg.norm(Ph @ A @ Phi, 2)) for A in A_list)
     return {"P_min_eig": float(w[0]), "max_eig_ATPA_minus_P": lhs, "decay_rate": rate}
 
@@ -86,10 +86,13 @@ def _solve_norm_form(A_list: list[np.ndarray], P0: np.ndarray, scale: float) -> 
             while q < p:
                 Sp = Sp @ Sp
                 q *= 2
-            g.append(ca.trace(Sp) ** (1.0 / p) - t ** 2)
-        solver = ca.nlpsol(f"cl_lmi_{p}", "ipopt", {"x": x, "f": t, "g": ca.vertcat(*g)},
-                           {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                            "ipopt.tol": 1e-10, "ipopt.max_iter": 200})
+            g.append(ca.trace(Sp) ** (1.0 / p) - t**2)
+        solver = ca.nlpsol(
+            f"cl_lmi_{p}",
+            "ipopt",
+            {"x": x, "f": t, "g": ca.vertcat(*g)},
+            {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10, "ipopt.max_iter": 200},
+        )
         sol = solver(x0=xk, ubg=0.0, lbx=np.concatenate([-50 * np.ones(x.numel() - 1), [0.0]]))
         status = solver.stats()["return_status"]
         if solver.stats()["success"]:
@@ -126,11 +129,24 @@ def common_lyapunov_lmi(Lam: np.ndarray, vertices: list[np.ndarray], exact_hull:
         Pn, chk = P0 * n / np.trace(P0), start  # keep the start's (valid) certificate
     gamma = chk["decay_rate"]
     feasible = bool(gamma < 1.0 and chk["max_eig_ATPA_minus_P"] < 0 and chk["P_min_eig"] > 0)
-    return {"P": Pn, "decay_rate": gamma, "feasible": feasible,
-            "verdict": ("converges for any sequence in the set" if feasible else
-                        ("infeasible: no common P (a vertex map has spectral radius >= 1)"
-                         if rho_max >= 1.0 and exact_hull else "no common P found (not a proof of its absence)")),
-            "proven_infeasible": bool(rho_max >= 1.0 and exact_hull), "decay_lower_bound": rho_max,
-            "max_eig_ATPA_minus_P": chk["max_eig_ATPA_minus_P"], "P_min_eig": chk["P_min_eig"],
-            "vertices": len(A_list), "solver": "casadi nlpsol ipopt (Schatten-p form, p = 4, 16, 64)",
-            "solver_status": status}
+    return {
+        "P": Pn,
+        "decay_rate": gamma,
+        "feasible": feasible,
+        "verdict": (
+            "converges for any sequence in the set"
+            if feasible
+            else (
+                "infeasible: no common P (a vertex map has spectral radius >= 1)"
+                if rho_max >= 1.0 and exact_hull
+                else "no common P found (not a proof of its absence)"
+            )
+        ),
+        "proven_infeasible": bool(rho_max >= 1.0 and exact_hull),
+        "decay_lower_bound": rho_max,
+        "max_eig_ATPA_minus_P": chk["max_eig_ATPA_minus_P"],
+        "P_min_eig": chk["P_min_eig"],
+        "vertices": len(A_list),
+        "solver": "casadi nlpsol ipopt (Schatten-p form, p = 4, 16, 64)",
+        "solver_status": status,
+    }

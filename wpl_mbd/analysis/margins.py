@@ -58,9 +58,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
 
 import control as ct
 import numpy as np
@@ -140,8 +140,12 @@ class HumanArm:
         _pos("human.stiffness_N_per_m", self.stiffness_N_per_m, allow_zero=True)
         kc, dc = float(self.contact_stiffness_N_per_m), float(self.contact_damping_Ns_per_m)
         if math.isinf(kc) != math.isinf(dc):
-            raise ConfigError(_WHERE, "human.contact_damping_Ns_per_m", dc,
-                              "finite together with contact_stiffness_N_per_m (both inf = rigid grip)")
+            raise ConfigError(
+                _WHERE,
+                "human.contact_damping_Ns_per_m",
+                dc,
+                "finite together with contact_stiffness_N_per_m (both inf = rigid grip)",
+            )
         if not math.isinf(kc):
             _pos("human.contact_stiffness_N_per_m", kc)
             _pos("human.contact_damping_Ns_per_m", dc, allow_zero=True)
@@ -150,7 +154,7 @@ class HumanArm:
     def rigid(self) -> bool:
         return math.isinf(float(self.contact_stiffness_N_per_m))
 
-    def with_stiffness(self, k: float) -> "HumanArm":
+    def with_stiffness(self, k: float) -> HumanArm:
         return dataclasses.replace(self, stiffness_N_per_m=float(k))
 
     def impedance(self) -> tuple[np.ndarray, np.ndarray]:
@@ -187,13 +191,14 @@ class ForceSensor:
         zoh = 0.0 if math.isinf(float(self.rate_Hz)) else 0.5 / float(self.rate_Hz)
         return float(self.delay_s) + zoh
 
-    def with_delay(self, delay_s: float) -> "ForceSensor":
+    def with_delay(self, delay_s: float) -> ForceSensor:
         return ForceSensor(self.rate_Hz, float(delay_s), self.pade_order, self.cutoff_Hz)
 
 
 # --------------------------------------------------------------------------------------------
 # Transfer functions
 # --------------------------------------------------------------------------------------------
+
 
 def delay_tf(T: float, order: int = 5) -> ct.TransferFunction:
     """Pade approximation of e^{-sT} (``control.pade``); 1 for T = 0."""
@@ -226,11 +231,12 @@ def _trim(p: np.ndarray) -> np.ndarray:
     """Drop exactly-zero leading coefficients (small ones are genuine: Pade factors span ~1e13)."""
     p = np.atleast_1d(np.asarray(p, dtype=float))
     nz = np.nonzero(p != 0.0)[0]
-    return p[nz[0]:] if nz.size else np.array([0.0])
+    return p[nz[0] :] if nz.size else np.array([0.0])
 
 
-def interaction_loop(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                     compliant_uses_measured_force: bool = False) -> ct.TransferFunction:
+def interaction_loop(
+    mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor, compliant_uses_measured_force: bool = False
+) -> ct.TransferFunction:
     """Loop transfer function L(s) of the interaction loop (see the module docstring).
 
     compliant: ``Y Z_h`` (or ``Y Z_h S`` with ``compliant_uses_measured_force``);
@@ -302,6 +308,7 @@ def _is_stable(poles: np.ndarray) -> bool:
 # --------------------------------------------------------------------------------------------
 # Margins
 # --------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Crossover:
@@ -387,6 +394,7 @@ def _response_of(n: np.ndarray, d: np.ndarray):
         for c in d[1:]:
             den = den * s + c
         return num / den
+
     return resp
 
 
@@ -424,14 +432,15 @@ def loop_margins(L: ct.TransferFunction, nyquist_rad_s: float = math.inf) -> Mar
     it are marked ``above_nyquist`` and a margin taken from one carries a warning."""
     n, d = _poly(L)
     if np.all(n == 0.0):
-        return Margins(math.inf, math.inf, math.inf, math.inf, math.nan, math.nan, 1.0, True, 0,
-                       nyquist_rad_s=nyquist_rad_s)
+        return Margins(
+            math.inf, math.inf, math.inf, math.inf, math.nan, math.nan, 1.0, True, 0, nyquist_rad_s=nyquist_rad_s
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
             gm_ct, pm_ct, sm_ct, wpc_ct, wgc_ct, wms_ct = ct.stability_margins(L, returnall=True)
         except Exception:  # pragma: no cover - fall back to the grid search only
-            wpc_ct, wgc_ct, sm_ct = np.array([]), np.array([]), np.array([])
+            wpc_ct, wgc_ct = np.array([]), np.array([])
     w = _freq_grid(L)
     _resp = _response_of(n, d)  # noqa: N806 - local fast version of the module's _resp(w)
     # gain crossovers: |L| = 1
@@ -460,9 +469,16 @@ def loop_margins(L: ct.TransferFunction, nyquist_rad_s: float = math.inf) -> Mar
         eps = 1e-6 * x
         slope = math.log(abs(_resp(np.array([x + eps]))[0])) - math.log(abs(_resp(np.array([x - eps]))[0]))
         falling = slope < 0
-        crossings.append(Crossover(frequency_rad_s=float(x), direction="falling" if falling else "rising",
-                                   phase_margin_deg=pm, delay_margin_s=lag / x, destabilising=bool(falling),
-                                   above_nyquist=bool(x > nyquist_rad_s)))
+        crossings.append(
+            Crossover(
+                frequency_rad_s=float(x),
+                direction="falling" if falling else "rising",
+                phase_margin_deg=pm,
+                delay_margin_s=lag / x,
+                destabilising=bool(falling),
+                above_nyquist=bool(x > nyquist_rad_s),
+            )
+        )
     warn = ""
     if crossings:
         i = int(np.argmin([abs(c.phase_margin_deg) for c in crossings]))
@@ -475,22 +491,28 @@ def loop_margins(L: ct.TransferFunction, nyquist_rad_s: float = math.inf) -> Mar
         warn = "closed loop unstable without extra delay: delay margin 0"
     elif L_inf >= 1.0:
         dm = 0.0
-        warn = (f"DELAY MARGIN 0: biproper loop with |L(j inf)| = {L_inf:.4g} >= 1; any delay T > 0 gives a "
-                f"neutral-type loop with roots near Re s = ln({L_inf:.4g})/T >= 0 (unstable for every delay)")
+        warn = (
+            f"DELAY MARGIN 0: biproper loop with |L(j inf)| = {L_inf:.4g} >= 1; any delay T > 0 gives a "
+            f"neutral-type loop with roots near Re s = ln({L_inf:.4g})/T >= 0 (unstable for every delay)"
+        )
     else:
         dest = [c for c in crossings if c.destabilising]
         if dest:
             c = min(dest, key=lambda c: c.delay_margin_s)
             dm, w_dm = c.delay_margin_s, c.frequency_rad_s
             if c.above_nyquist:
-                warn = (f"delay margin from a crossover at {w_dm:.4g} rad/s, above the sampled signal's Nyquist "
-                        f"frequency {nyquist_rad_s:.4g} rad/s: the continuous-time model does not hold there")
+                warn = (
+                    f"delay margin from a crossover at {w_dm:.4g} rad/s, above the sampled signal's Nyquist "
+                    f"frequency {nyquist_rad_s:.4g} rad/s: the continuous-time model does not hold there"
+                )
         else:
             dm = math.inf
     if not warn and any(c.above_nyquist for c in crossings):
-        warn = (f"crossover(s) above the Nyquist frequency {nyquist_rad_s:.4g} rad/s: "
-                + ", ".join(f"{c.frequency_rad_s:.4g}" for c in crossings if c.above_nyquist)
-                + " rad/s; continuous-time margins there are not valid for the sampled loop")
+        warn = (
+            f"crossover(s) above the Nyquist frequency {nyquist_rad_s:.4g} rad/s: "
+            + ", ".join(f"{c.frequency_rad_s:.4g}" for c in crossings if c.above_nyquist)
+            + " rad/s; continuous-time margins there are not valid for the sampled loop"
+        )
     # stability margin min |1 + L|
     dist = np.abs(1.0 + _resp(w))
     j = int(np.argmin(dist))
@@ -503,31 +525,53 @@ def loop_margins(L: ct.TransferFunction, nyquist_rad_s: float = math.inf) -> Mar
     sm = float(min(sm, abs(1.0 + (n[0] / d[0] if n.size == d.size else 0.0))))  # omega -> inf
     ol_unstable = int(np.sum(_scaled_roots(d).real > 1e-9)) if d.size > 1 else 0
     gm_db = 20.0 * math.log10(gm) if math.isfinite(gm) else math.inf
-    return Margins(gain_margin=gm, gain_margin_dB=gm_db, phase_margin_deg=pm, delay_margin_s=dm,
-                   gain_crossover_rad_s=w_gc, phase_crossover_rad_s=w_pc, stability_margin=sm,
-                   closed_loop_stable=stable, open_loop_unstable_poles=ol_unstable, L_inf=L_inf,
-                   crossovers=tuple(crossings), delay_crossover_rad_s=w_dm, nyquist_rad_s=nyquist_rad_s,
-                   warning=warn)
+    return Margins(
+        gain_margin=gm,
+        gain_margin_dB=gm_db,
+        phase_margin_deg=pm,
+        delay_margin_s=dm,
+        gain_crossover_rad_s=w_gc,
+        phase_crossover_rad_s=w_pc,
+        stability_margin=sm,
+        closed_loop_stable=stable,
+        open_loop_unstable_poles=ol_unstable,
+        L_inf=L_inf,
+        crossovers=tuple(crossings),
+        delay_crossover_rad_s=w_dm,
+        nyquist_rad_s=nyquist_rad_s,
+        warning=warn,
+    )
 
 
-def mode_margins(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                 compliant_uses_measured_force: bool = False) -> Margins:
+def mode_margins(
+    mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor, compliant_uses_measured_force: bool = False
+) -> Margins:
     """:func:`loop_margins` of :func:`interaction_loop`."""
     return loop_margins(interaction_loop(mode, robot, human, sensor, compliant_uses_measured_force))
 
 
-def sweep_human_stiffness(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                          k_values: Sequence[float], compliant_uses_measured_force: bool = False) -> list[Margins]:
+def sweep_human_stiffness(
+    mode: str,
+    robot: RobotImpedance,
+    human: HumanArm,
+    sensor: ForceSensor,
+    k_values: Sequence[float],
+    compliant_uses_measured_force: bool = False,
+) -> list[Margins]:
     """Margins for each human stiffness k_h in ``k_values`` (N/m)."""
-    return [mode_margins(mode, robot, human.with_stiffness(k), sensor, compliant_uses_measured_force)
-            for k in k_values]
+    return [mode_margins(mode, robot, human.with_stiffness(k), sensor, compliant_uses_measured_force) for k in k_values]
 
 
-def sweep_sensor_delay(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                       delays_s: Sequence[float], compliant_uses_measured_force: bool = False) -> list[Margins]:
+def sweep_sensor_delay(
+    mode: str,
+    robot: RobotImpedance,
+    human: HumanArm,
+    sensor: ForceSensor,
+    delays_s: Sequence[float],
+    compliant_uses_measured_force: bool = False,
+) -> list[Margins]:
     """Margins for each sensor transport delay in ``delays_s`` (s; the half-sample hold is added)."""
-    return [mode_margins(mode, robot, human, sensor.with_delay(t), compliant_uses_measured_force)
-            for t in delays_s]
+    return [mode_margins(mode, robot, human, sensor.with_delay(t), compliant_uses_measured_force) for t in delays_s]
 
 
 def _first_unstable(stable_at, xs: np.ndarray, bisect_iter: int = 40) -> float:
@@ -548,31 +592,52 @@ def _first_unstable(stable_at, xs: np.ndarray, bisect_iter: int = 40) -> float:
     return math.inf
 
 
-def critical_sensor_delay(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                          max_delay_s: float = 0.5, n_grid: int = 101,
-                          compliant_uses_measured_force: bool = False) -> float:
+def critical_sensor_delay(
+    mode: str,
+    robot: RobotImpedance,
+    human: HumanArm,
+    sensor: ForceSensor,
+    max_delay_s: float = 0.5,
+    n_grid: int = 101,
+    compliant_uses_measured_force: bool = False,
+) -> float:
     """Smallest sensor transport delay (s) at which the closed interaction loop is unstable
     (grid scan then bisection, Pade model); ``math.inf`` if stable up to ``max_delay_s``."""
+
     def ok(t: float) -> bool:
-        return _is_stable(closed_loop_poles(interaction_loop(mode, robot, human, sensor.with_delay(t),
-                                                             compliant_uses_measured_force)))
+        return _is_stable(
+            closed_loop_poles(interaction_loop(mode, robot, human, sensor.with_delay(t), compliant_uses_measured_force))
+        )
+
     return _first_unstable(ok, np.linspace(0.0, float(max_delay_s), int(n_grid)))
 
 
-def critical_human_stiffness(mode: str, robot: RobotImpedance, human: HumanArm, sensor: ForceSensor,
-                             k_max: float = 1e5, n_grid: int = 121,
-                             compliant_uses_measured_force: bool = False) -> float:
+def critical_human_stiffness(
+    mode: str,
+    robot: RobotImpedance,
+    human: HumanArm,
+    sensor: ForceSensor,
+    k_max: float = 1e5,
+    n_grid: int = 121,
+    compliant_uses_measured_force: bool = False,
+) -> float:
     """Smallest human stiffness k_h (N/m, scanned on a log grid from 1 N/m) that destabilises
     the loop; ``math.inf`` if stable up to ``k_max``."""
+
     def ok(k: float) -> bool:
-        return _is_stable(closed_loop_poles(interaction_loop(mode, robot, human.with_stiffness(k), sensor,
-                                                             compliant_uses_measured_force)))
+        return _is_stable(
+            closed_loop_poles(
+                interaction_loop(mode, robot, human.with_stiffness(k), sensor, compliant_uses_measured_force)
+            )
+        )
+
     return _first_unstable(ok, np.logspace(0.0, math.log10(float(k_max)), int(n_grid)))
 
 
 # --------------------------------------------------------------------------------------------
 # Figures (matplotlib object API with the Agg canvas: no global backend change)
 # --------------------------------------------------------------------------------------------
+
 
 def _new_figure(nrows: int = 1, ncols: int = 1, figsize=(7.0, 5.0)):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -617,8 +682,11 @@ def plot_bode(L: ct.TransferFunction, path, title: str = "", margins: Margins | 
     if math.isfinite(m.phase_crossover_rad_s):
         for a in ax[:, 0]:
             a.axvline(m.phase_crossover_rad_s, color="r", ls="--", lw=0.8)
-    ax[0, 0].set_title(f"{title}\nGM {_fmt(m.gain_margin_dB, ' dB')}, PM {_fmt(m.phase_margin_deg, ' deg')}, "
-                       f"DM {_fmt(m.delay_margin_s, ' s')}", fontsize=9)
+    ax[0, 0].set_title(
+        f"{title}\nGM {_fmt(m.gain_margin_dB, ' dB')}, PM {_fmt(m.phase_margin_deg, ' deg')}, "
+        f"DM {_fmt(m.delay_margin_s, ' s')}",
+        fontsize=9,
+    )
     for a in ax[:, 0]:
         a.grid(True, which="both", lw=0.3)
     fig.tight_layout()
@@ -656,13 +724,18 @@ def plot_nyquist(L: ct.TransferFunction, path, title: str = "", margins: Margins
     return path
 
 
-def plot_margin_sweep(x: Sequence[float], margins: dict[str, list[Margins]], path, xlabel: str,
-                      title: str = "", logx: bool = True) -> Path:
+def plot_margin_sweep(
+    x: Sequence[float], margins: dict[str, list[Margins]], path, xlabel: str, title: str = "", logx: bool = True
+) -> Path:
     """Gain margin (dB), phase margin (deg) and delay margin (s) vs a swept parameter,
     one line per entry of ``margins``; infinite values are drawn as open markers on a common
     "inf" row at the top of each panel."""
     fig, ax = _new_figure(3, 1, (7.0, 8.5))
-    fields = [("gain_margin_dB", "GM [dB]"), ("phase_margin_deg", "PM [deg]"), ("delay_margin_s", "DM [s] (0: every delay destabilises)")]
+    fields = [
+        ("gain_margin_dB", "GM [dB]"),
+        ("phase_margin_deg", "PM [deg]"),
+        ("delay_margin_s", "DM [s] (0: every delay destabilises)"),
+    ]
     x = np.asarray(x, dtype=float)
     for k, (f, lab) in enumerate(fields):
         a = ax[k, 0]
@@ -685,8 +758,15 @@ def plot_margin_sweep(x: Sequence[float], margins: dict[str, list[Margins]], pat
                 a.plot(x[inf], np.full(inf.sum(), top), "o", mfc="none", color=line.get_color())
         if any_inf:
             a.axhline(top, color="0.6", lw=0.5, ls=":")
-            a.annotate("inf", xy=(1.0, top), xycoords=("axes fraction", "data"), xytext=(3, 0),
-                       textcoords="offset points", va="center", fontsize=8)
+            a.annotate(
+                "inf",
+                xy=(1.0, top),
+                xycoords=("axes fraction", "data"),
+                xytext=(3, 0),
+                textcoords="offset points",
+                va="center",
+                fontsize=8,
+            )
         if logx:
             a.set_xscale("log")
         a.set_ylabel(lab)

@@ -49,10 +49,17 @@ def transient_growth(Lam: np.ndarray, K: np.ndarray, ratio: float = 0.05, t_max:
     t_rho = int(math.ceil(math.log(ratio) / math.log(rho))) if 0 < rho < 1 else None
     ev = np.linalg.eigvalsh(0.5 * (Lam + Lam.T)) if np.allclose(Lam, Lam.T) else None
     cond = float(ev[-1] / ev[0]) if ev is not None and ev[0] > 0 else math.inf
-    return {"spectral_radius": rho, "sup_norm": float(np.max(norms)), "sup_at_iteration": int(np.argmax(norms)),
-            "norm_1": float(norms[1]) if norms.size > 1 else 1.0, "error_ratio": ratio,
-            "iterations_to_ratio_2norm": t_ratio, "iterations_to_ratio_from_rho": t_rho,
-            "P_norm_bound_factor": math.sqrt(cond), "norms_first": norms[:50]}
+    return {
+        "spectral_radius": rho,
+        "sup_norm": float(np.max(norms)),
+        "sup_at_iteration": int(np.argmax(norms)),
+        "norm_1": float(norms[1]) if norms.size > 1 else 1.0,
+        "error_ratio": ratio,
+        "iterations_to_ratio_2norm": t_ratio,
+        "iterations_to_ratio_from_rho": t_rho,
+        "P_norm_bound_factor": math.sqrt(cond),
+        "norms_first": norms[:50],
+    }
 
 
 def _sqrtm_spd(K: np.ndarray) -> np.ndarray:
@@ -70,19 +77,29 @@ def inverse_lambda_certificate(Lam: np.ndarray, K: np.ndarray) -> dict:
     mu = np.linalg.eigvals(Lam @ K).real
     Lh = _sqrtm_spd(Lam)
     p_norm = float(np.linalg.norm(np.linalg.inv(Lh) @ A @ Lh, 2))
-    return {"identity_residual": float(np.max(np.abs(lhs - rhs))), "scale": float(np.max(np.abs(lhs))),
-            "lhs_max_eig": float(np.max(np.linalg.eigvalsh(0.5 * (lhs + lhs.T)))),
-            "lambda_K_eigenvalues": np.sort(mu), "certifies": bool(np.max(mu) < 2 and np.min(mu) > 0),
-            "P_norm_contraction": p_norm, "applies": bool(np.allclose(Lam, Lam.T) and np.min(np.linalg.eigvalsh(Lam)) > 0)}
+    return {
+        "identity_residual": float(np.max(np.abs(lhs - rhs))),
+        "scale": float(np.max(np.abs(lhs))),
+        "lhs_max_eig": float(np.max(np.linalg.eigvalsh(0.5 * (lhs + lhs.T)))),
+        "lambda_K_eigenvalues": np.sort(mu),
+        "certifies": bool(np.max(mu) < 2 and np.min(mu) > 0),
+        "P_norm_contraction": p_norm,
+        "applies": bool(np.allclose(Lam, Lam.T) and np.min(np.linalg.eigvalsh(Lam)) > 0),
+    }
 
 
 def common_lyapunov(Lam: np.ndarray, samples: list[np.ndarray]) -> dict:
     Lh = _sqrtm_spd(Lam)
     worst = max(float(np.max(np.linalg.eigvalsh(Lh @ K @ Lh))) for K in samples)
     low = min(float(np.min(np.linalg.eigvalsh(Lh @ K @ Lh))) for K in samples)
-    return {"P": "Lambda^-1", "max_eig_Lambda_K_over_set": worst, "min_eig_Lambda_K_over_set": low,
-            "common_lyapunov": bool(worst < 2 and low > 0),
-            "worst_P_norm_contraction": max(abs(1 - worst), abs(1 - low)), "samples": len(samples)}
+    return {
+        "P": "Lambda^-1",
+        "max_eig_Lambda_K_over_set": worst,
+        "min_eig_Lambda_K_over_set": low,
+        "common_lyapunov": bool(worst < 2 and low > 0),
+        "worst_P_norm_contraction": max(abs(1 - worst), abs(1 - low)),
+        "samples": len(samples),
+    }
 
 
 def position_response(robot: RobotImpedance, human: HumanArm):
@@ -94,8 +111,16 @@ def position_response(robot: RobotImpedance, human: HumanArm):
     return num, den
 
 
-def lifted_map(robot: RobotImpedance, human: HumanArm, lam: float, K_h: float, x_spacing_m: float,
-               n_waypoints: int, speed_m_per_s: float, step_s: float = 0.001) -> dict:
+def lifted_map(
+    robot: RobotImpedance,
+    human: HumanArm,
+    lam: float,
+    K_h: float,
+    x_spacing_m: float,
+    n_waypoints: int,
+    speed_m_per_s: float,
+    step_s: float = 0.001,
+) -> dict:
     """G and the spectral radius of I - lambda K_h G (see the module docstring).
 
     G[n, j]: the robot's lateral position when the reference arrives at waypoint n, per unit
@@ -117,22 +142,39 @@ def lifted_map(robot: RobotImpedance, human: HumanArm, lam: float, K_h: float, x
         G[:, j] = y[idx]
     A = np.eye(n_waypoints) - lam * K_h * G
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    return {"G": G, "G_diagonal_min": float(np.min(np.diag(G))),
-            "G_offdiagonal_max": float(np.max(np.abs(G - np.diag(np.diag(G))))),
-            "spectral_radius_lifted": rho, "spectral_radius_independent": abs(1 - lam * K_h),
-            "norm_lifted": float(np.linalg.norm(A, 2)), "segment_time_s": seg, "n_waypoints": n_waypoints}
+    return {
+        "G": G,
+        "G_diagonal_min": float(np.min(np.diag(G))),
+        "G_offdiagonal_max": float(np.max(np.abs(G - np.diag(np.diag(G))))),
+        "spectral_radius_lifted": rho,
+        "spectral_radius_independent": abs(1 - lam * K_h),
+        "norm_lifted": float(np.linalg.norm(A, 2)),
+        "segment_time_s": seg,
+        "n_waypoints": n_waypoints,
+    }
 
 
 def adam_step_bound(alpha: float, beta1: float, beta2: float, updates_per_iteration: int, rho: float) -> dict:
     per = alpha * (1 - beta1) / math.sqrt(1 - beta2) if (1 - beta1) > math.sqrt(1 - beta2) else alpha
     B = per * updates_per_iteration
-    return {"per_update_m": per, "updates_per_iteration": updates_per_iteration, "per_iteration_m": B,
-            "ilc_contraction": rho, "bounded": bool(rho < 1),
-            "ultimate_bound_m": (B / (1 - rho)) if rho < 1 else math.inf}
+    return {
+        "per_update_m": per,
+        "updates_per_iteration": updates_per_iteration,
+        "per_iteration_m": B,
+        "ilc_contraction": rho,
+        "bounded": bool(rho < 1),
+        "ultimate_bound_m": (B / (1 - rho)) if rho < 1 else math.inf,
+    }
 
 
-def passivity(robot: RobotImpedance, mode: str, sensor_delay_s: float, sensor_rate_Hz: float,
-              robot_delay_s: float = 0.0, w_max: float | None = None) -> dict:
+def passivity(
+    robot: RobotImpedance,
+    mode: str,
+    sensor_delay_s: float,
+    sensor_rate_Hz: float,
+    robot_delay_s: float = 0.0,
+    w_max: float | None = None,
+) -> dict:
     """Re Y(j w), Y = V/F_h = j w (1 - S) / (R_d), S = e^{-j w tau} sinc hold (tracking), R_d with
     the impedance force delayed by ``robot_delay_s``; the bands (rad/s) where Re Y < 0."""
     w_max = w_max or math.pi * 1000.0
@@ -159,12 +201,19 @@ def passivity(robot: RobotImpedance, mode: str, sensor_delay_s: float, sensor_ra
             i = j + 1
         else:
             i += 1
-    return {"mode": mode, "robot_delay_s": robot_delay_s, "passive": not bands, "negative_bands_rad_s": bands,
-            "min_real_part": float(np.min(Y.real)), "w_at_min_rad_s": float(w[np.argmin(Y.real)])}
+    return {
+        "mode": mode,
+        "robot_delay_s": robot_delay_s,
+        "passive": not bands,
+        "negative_bands_rad_s": bands,
+        "min_real_part": float(np.min(Y.real)),
+        "w_at_min_rad_s": float(w[np.argmin(Y.real)]),
+    }
 
 
-def arrival_forces(robot: RobotImpedance, human: HumanArm, waypoints: np.ndarray, path, speed_m_per_s: float,
-                   step_s: float = 0.001) -> np.ndarray:
+def arrival_forces(
+    robot: RobotImpedance, human: HumanArm, waypoints: np.ndarray, path, speed_m_per_s: float, step_s: float = 0.001
+) -> np.ndarray:
     """Lateral (y) human force at the arrival at each waypoint, from the linear robot-human model driven
     the way the co-simulation drives it: the constant-speed planner's reference (position and velocity,
     along each 3-D segment at the set speed) and the follow-mode human's voluntary point
@@ -192,8 +241,15 @@ def arrival_forces(robot: RobotImpedance, human: HumanArm, waypoints: np.ndarray
     elif not human.rigid:
         m, k, d = human.mass_kg, human.stiffness_N_per_m, human.damping_Ns_per_m
         kc, dc = human.contact_stiffness_N_per_m, human.contact_damping_Ns_per_m
-        A = np.array([[0, 1, 0, 0], [-(kp + kc) / H, -(kv + dc) / H, kc / H, dc / H], [0, 0, 0, 1],
-                      [kc / m, dc / m, -(k + kc) / m, -(d + dc) / m]], dtype=float)
+        A = np.array(
+            [
+                [0, 1, 0, 0],
+                [-(kp + kc) / H, -(kv + dc) / H, kc / H, dc / H],
+                [0, 0, 0, 1],
+                [kc / m, dc / m, -(k + kc) / m, -(d + dc) / m],
+            ],
+            dtype=float,
+        )
         B = np.array([[0, 0, 0, 0], [kp / H, kv / H, 0, 0], [0, 0, 0, 0], [0, 0, k / m, d / m]], dtype=float)
         C = np.array([[-kc, -dc, kc, dc]])
         Dm = np.zeros((1, 4))

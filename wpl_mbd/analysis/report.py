@@ -36,12 +36,11 @@ import numpy as np
 from ..errors import ConfigError
 from . import convergence as cv
 from . import delays as dl
-from . import proof as pf
-from . import render
-from . import sampled_data as sd
 from . import ilc_symbolic as sym
-from . import lmi
+from . import lmi, render
 from . import margins as mg
+from . import proof as pf
+from . import sampled_data as sd
 
 _WHERE = "<AnalysisParams>"
 
@@ -128,9 +127,14 @@ class AnalysisParams:
                 raise ConfigError(_WHERE, "lambda", self.lambda_, "> 0")
         else:
             m = lam.shape[0]
-            if (lam.ndim == 2 and lam.shape[0] != lam.shape[1]) or (n is not None and m != n) or not np.all(np.isfinite(lam)):
-                raise ConfigError(_WHERE, "lambda", self.lambda_,
-                                  "a scalar, a per-axis vector or a square matrix matching K_h")
+            if (
+                (lam.ndim == 2 and lam.shape[0] != lam.shape[1])
+                or (n is not None and m != n)
+                or not np.all(np.isfinite(lam))
+            ):
+                raise ConfigError(
+                    _WHERE, "lambda", self.lambda_, "a scalar, a per-axis vector or a square matrix matching K_h"
+                )
         object.__setattr__(self, "lambda_", _tuplify(lam))
         object.__setattr__(self, "K_h", _tuplify(K))
         if self.K_h_interval is not None:
@@ -158,7 +162,9 @@ class AnalysisParams:
             raise ConfigError(_WHERE, "n_iterations", self.n_iterations, "an integer >= 1")
         for name in ("compliant", "tracking"):
             if not isinstance(getattr(self, name), mg.RobotImpedance):
-                raise ConfigError(_WHERE, name, getattr(self, name), "a RobotImpedance(mass_kg, stiffness_N_per_m, damping_Ns_per_m)")
+                raise ConfigError(
+                    _WHERE, name, getattr(self, name), "a RobotImpedance(mass_kg, stiffness_N_per_m, damping_Ns_per_m)"
+                )
         # validates the sensor fields
         self.sensor()
 
@@ -185,14 +191,23 @@ class AnalysisParams:
         return np.ndim(self.lambda_) == 0 and np.ndim(self.K_h) == 0
 
     def sensor(self) -> mg.ForceSensor:
-        return mg.ForceSensor(rate_Hz=self.sensor_rate_Hz, delay_s=self.sensor_delay_s,
-                              pade_order=self.pade_order, cutoff_Hz=self.sensor_cutoff_Hz)
+        return mg.ForceSensor(
+            rate_Hz=self.sensor_rate_Hz,
+            delay_s=self.sensor_delay_s,
+            pade_order=self.pade_order,
+            cutoff_Hz=self.sensor_cutoff_Hz,
+        )
 
     def human(self, k: float) -> mg.HumanArm:
-        return mg.HumanArm(self.human_mass_kg, self.human_damping_Ns_per_m, float(k),
-                           self.human_contact_stiffness_N_per_m, self.human_contact_damping_Ns_per_m)
+        return mg.HumanArm(
+            self.human_mass_kg,
+            self.human_damping_Ns_per_m,
+            float(k),
+            self.human_contact_stiffness_N_per_m,
+            self.human_contact_damping_Ns_per_m,
+        )
 
-    def with_provenance(self, src: dict) -> "AnalysisParams":
+    def with_provenance(self, src: dict) -> AnalysisParams:
         return dataclasses.replace(self, provenance=tuple(sorted((str(k), str(v)) for k, v in src.items())))
 
     def human_stiffnesses(self) -> list[float]:
@@ -204,6 +219,7 @@ class AnalysisParams:
 # --------------------------------------------------------------------------------------------
 # JSON
 # --------------------------------------------------------------------------------------------
+
 
 def to_jsonable(x):
     """Convert to JSON-safe values: inf -> "inf"/"-inf", NaN -> None, arrays -> lists."""
@@ -239,6 +255,7 @@ def to_jsonable(x):
 # Pre-flight check
 # --------------------------------------------------------------------------------------------
 
+
 def check_convergence(lambda_, K_h, error_ratio: float = 0.05) -> tuple[bool, float, str]:
     """(converges, rho, message) for the ILC map E_{t+1} = (I - Lambda K_h) E_t.
 
@@ -253,22 +270,30 @@ def check_convergence(lambda_, K_h, error_ratio: float = 0.05) -> tuple[bool, fl
         rng = f"0 < lambda < {2.0 / float(K_h):.6g} for K_h = {float(K_h):.6g} N/m"
     else:
         what = "Lambda*K_h = matrix"
-        rng = (f"0 < lambda < {float(lambda_) * c_max:.6g}" if scalar_lam
-               else f"Lambda may be scaled by c in (0, {c_max:.6g})")
+        rng = (
+            f"0 < lambda < {float(lambda_) * c_max:.6g}"
+            if scalar_lam
+            else f"Lambda may be scaled by c in (0, {c_max:.6g})"
+        )
     if rho < 1.0:
         it = cv.iterations_to_ratio(rho, error_ratio)
-        msg = (f"ILC converges: rho(I - lambda K_h) = {rho:.6g} < 1 ({what}; admissible {rng}); "
-               f"{it} iterations to reduce the waypoint error to {100 * error_ratio:g} %")
+        msg = (
+            f"ILC converges: rho(I - lambda K_h) = {rho:.6g} < 1 ({what}; admissible {rng}); "
+            f"{it} iterations to reduce the waypoint error to {100 * error_ratio:g} %"
+        )
         return True, rho, msg
-    msg = (f"ILC DOES NOT CONVERGE: rho(I - lambda K_h) = {rho:.6g} >= 1 ({what}); "
-           f"the waypoint error {'stays constant' if rho == 1.0 else 'grows'} every iteration; "
-           f"admissible {rng}")
+    msg = (
+        f"ILC DOES NOT CONVERGE: rho(I - lambda K_h) = {rho:.6g} >= 1 ({what}); "
+        f"the waypoint error {'stays constant' if rho == 1.0 else 'grows'} every iteration; "
+        f"admissible {rng}"
+    )
     return False, rho, msg
 
 
 # --------------------------------------------------------------------------------------------
 # analyze
 # --------------------------------------------------------------------------------------------
+
 
 def _min_margin(ms: list[mg.Margins], field_: str) -> float:
     return float(min(getattr(m, field_) for m in ms))
@@ -315,11 +340,14 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
         res["lambda_range_is_scale_factor"] = True
     iters = cv.iterations_to_ratio(rho, p.error_ratio)
     res["iterations_to_error_ratio"] = {"error_ratio": p.error_ratio, "iterations": iters}
-    ok, _, msg = check_convergence(p.lambda_ if lam_scalar else Lam, p.K_h if np.ndim(p.K_h) == 0 else K,
-                                   p.error_ratio)
+    ok, _, msg = check_convergence(p.lambda_ if lam_scalar else Lam, p.K_h if np.ndim(p.K_h) == 0 else K, p.error_ratio)
     res["message"] = msg
-    res["lyapunov"] = {"Q": np.eye(n), "P": mres.P, "P_min_eig": mres.P_min_eig,
-                       "delta_V": "-E^T Q E" if converges else "no SPD solution (rho >= 1)"}
+    res["lyapunov"] = {
+        "Q": np.eye(n),
+        "P": mres.P,
+        "P_min_eig": mres.P_min_eig,
+        "delta_V": "-E^T Q E" if converges else "no SPD solution (rho >= 1)",
+    }
 
     # ---- Eq. 17 -------------------------------------------------------------------------------
     e17 = sym.verify_eq17(min(n, 3))
@@ -349,33 +377,51 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
         lam_opt, rho_opt = cv.optimal_lambda(unc)
         res["robust"] = {
             "kind": "interval" if isinstance(unc, cv.KhInterval) else f"matrix set ({unc.shape}, {unc.m} directions)",
-            "lambda": lam_r, "mu_lo": lo, "mu_hi": hi,
+            "lambda": lam_r,
+            "mu_lo": lo,
+            "mu_hi": hi,
             "lambda_range": list(cv.robust_lambda_range(unc)),
-            "worst_case_contraction": wc.rho, "worst_case_contraction_nlpsol": wc.rho_nlpsol,
-            "worst_case_contraction_grid": wc.rho_grid, "worst_case_contraction_closed_form": wc.rho_closed_form,
-            "worst_case_K_h": wc.K_worst, "robust_converges": wc.converges_for_all,
-            "optimal_lambda": lam_opt, "optimal_contraction": rho_opt,
+            "worst_case_contraction": wc.rho,
+            "worst_case_contraction_nlpsol": wc.rho_nlpsol,
+            "worst_case_contraction_grid": wc.rho_grid,
+            "worst_case_contraction_closed_form": wc.rho_closed_form,
+            "worst_case_K_h": wc.K_worst,
+            "robust_converges": wc.converges_for_all,
+            "optimal_lambda": lam_opt,
+            "optimal_contraction": rho_opt,
             "iterations_worst_case": cv.iterations_to_ratio(wc.rho, p.error_ratio),
         }
 
     # ---- dead zone and noise ------------------------------------------------------------------
     dz = cv.dead_zone_residual(p.f_tau, K if n > 1 else float(K[0, 0]), p.dead_zone_threshold)
     E0n = p.initial_error_m
-    enter = (0 if dz.residual_norm_m >= E0n else cv.iterations_to_ratio(rho, dz.residual_norm_m / E0n))
-    res["dead_zone"] = {"f_tau_N": p.f_tau, "threshold": p.dead_zone_threshold,
-                        "residual_band_m": dz.residual_band_m, "residual_norm_m": dz.residual_norm_m,
-                        "ilc_without_dead_zone_residual_m": 0.0,
-                        "iterations_to_enter_band_from_initial_error": enter,
-                        "initial_error_m": E0n}
+    enter = 0 if dz.residual_norm_m >= E0n else cv.iterations_to_ratio(rho, dz.residual_norm_m / E0n)
+    res["dead_zone"] = {
+        "f_tau_N": p.f_tau,
+        "threshold": p.dead_zone_threshold,
+        "residual_band_m": dz.residual_band_m,
+        "residual_norm_m": dz.residual_norm_m,
+        "ilc_without_dead_zone_residual_m": 0.0,
+        "iterations_to_enter_band_from_initial_error": enter,
+        "initial_error_m": E0n,
+    }
     if dz.residual_norm_m >= 0.5 * E0n:
-        warn.append(f"dead-zone residual f_tau/K_h = {dz.residual_norm_m:.3g} m is comparable to the initial "
-                    f"error {E0n:.3g} m: an update gated by f_tau would barely learn")
+        warn.append(
+            f"dead-zone residual f_tau/K_h = {dz.residual_norm_m:.3g} m is comparable to the initial "
+            f"error {E0n:.3g} m: an update gated by f_tau would barely learn"
+        )
     nf = cv.noise_floor(Lam, K, p.sensor_sigma_N, p.samples_per_waypoint)
-    res["noise_floor"] = {"sigma_N": p.sensor_sigma_N, "samples_per_waypoint": p.samples_per_waypoint,
-                          "stationary_variance_m2": (nf.closed_form_variance_m2 if nf.closed_form_variance_m2 is not None
-                                                     else np.diag(nf.covariance_m2)),
-                          "stationary_covariance_m2": nf.covariance_m2,
-                          "stationary_std_m": nf.std_m, "rms_norm_m": nf.rms_norm_m, "force_std_N": nf.force_std_N}
+    res["noise_floor"] = {
+        "sigma_N": p.sensor_sigma_N,
+        "samples_per_waypoint": p.samples_per_waypoint,
+        "stationary_variance_m2": (
+            nf.closed_form_variance_m2 if nf.closed_form_variance_m2 is not None else np.diag(nf.covariance_m2)
+        ),
+        "stationary_covariance_m2": nf.covariance_m2,
+        "stationary_std_m": nf.std_m,
+        "rms_norm_m": nf.rms_norm_m,
+        "force_std_N": nf.force_std_N,
+    }
 
     # ---- interaction-loop margins -------------------------------------------------------------
     sensor = p.sensor()
@@ -390,10 +436,15 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
             L = mg.interaction_loop(mode, robot, p.human(k), sensor, p.compliant_uses_measured_force)
             per.append(mg.loop_margins(L))
             loops.setdefault(mode, (L, k))
-        crit_d = mg.critical_sensor_delay(mode, robot, p.human(max(ks)), sensor, 0.5, 51, p.compliant_uses_measured_force)
-        crit_k = mg.critical_human_stiffness(mode, robot, p.human(max(ks)), sensor, 1e5, 61, p.compliant_uses_measured_force)
-        crit_d_stiff = mg.critical_sensor_delay(mode, robot, p.human(p.stiff_arm_N_per_m), sensor, 0.5, 51,
-                                                p.compliant_uses_measured_force)
+        crit_d = mg.critical_sensor_delay(
+            mode, robot, p.human(max(ks)), sensor, 0.5, 51, p.compliant_uses_measured_force
+        )
+        crit_k = mg.critical_human_stiffness(
+            mode, robot, p.human(max(ks)), sensor, 1e5, 61, p.compliant_uses_measured_force
+        )
+        crit_d_stiff = mg.critical_sensor_delay(
+            mode, robot, p.human(p.stiff_arm_N_per_m), sensor, 0.5, 51, p.compliant_uses_measured_force
+        )
         margins[mode] = {
             "robot": dataclasses.asdict(robot),
             "human_stiffness_N_per_m": ks,
@@ -407,53 +458,79 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
             "critical_sensor_delay_s": crit_d,
             "critical_human_stiffness_N_per_m": crit_k,
             "critical_sensor_delay_stiff_arm_s": crit_d_stiff,
-            "loop": ("L = Y Z_h S" if p.compliant_uses_measured_force else "L = Y Z_h") if mode == "compliant"
+            "loop": ("L = Y Z_h S" if p.compliant_uses_measured_force else "L = Y Z_h")
+            if mode == "compliant"
             else "L = Y (1 - S) Z_h",
         }
     # ---- per loop: L_inf, crossovers, each delay where it acts ---------------------------------
     ny_sensor = math.pi * p.sensor_rate_Hz
     for mode, robot in robots.items():
         sensed = margins[mode]["sensor_in_loop"]
-        m0 = mg.loop_margins(mg.interaction_loop(mode, robot, p.human(ks[-1]), sensor, p.compliant_uses_measured_force),
-                             ny_sensor if sensed else math.pi / p.control_period_s)
-        margins[mode].update(L_inf=m0.L_inf, crossovers=[dataclasses.asdict(c) for c in m0.crossovers],
-                             warning=m0.warning, nyquist_rad_s=m0.nyquist_rad_s)
+        m0 = mg.loop_margins(
+            mg.interaction_loop(mode, robot, p.human(ks[-1]), sensor, p.compliant_uses_measured_force),
+            ny_sensor if sensed else math.pi / p.control_period_s,
+        )
+        margins[mode].update(
+            L_inf=m0.L_inf,
+            crossovers=[dataclasses.asdict(c) for c in m0.crossovers],
+            warning=m0.warning,
+            nyquist_rad_s=m0.nyquist_rad_s,
+        )
         if m0.warning:
             warn.append(f"{mode}: {m0.warning}")
-        locs = dl.location_margins(mode, robot, p.human(ks[-1]), sensor, p.compliant_uses_measured_force,
-                                   1.0 / p.control_period_s)
+        locs = dl.location_margins(
+            mode, robot, p.human(ks[-1]), sensor, p.compliant_uses_measured_force, 1.0 / p.control_period_s
+        )
         margins[mode]["delays"] = {
-            name: {"where": d["where"], "L_inf": d["margins"].L_inf, "delay_margin_s": d["margins"].delay_margin_s,
-                   "phase_margin_deg": d["margins"].phase_margin_deg, "gain_margin_dB": d["margins"].gain_margin_dB,
-                   "crossovers": [dataclasses.asdict(c) for c in d["margins"].crossovers],
-                   "warning": d["margins"].warning, "closed_loop_stable": d["margins"].closed_loop_stable}
-            for name, d in locs.items()}
+            name: {
+                "where": d["where"],
+                "L_inf": d["margins"].L_inf,
+                "delay_margin_s": d["margins"].delay_margin_s,
+                "phase_margin_deg": d["margins"].phase_margin_deg,
+                "gain_margin_dB": d["margins"].gain_margin_dB,
+                "crossovers": [dataclasses.asdict(c) for c in d["margins"].crossovers],
+                "warning": d["margins"].warning,
+                "closed_loop_stable": d["margins"].closed_loop_stable,
+            }
+            for name, d in locs.items()
+        }
         if p.robot_mass_range_kg is not None:
             rng = {}
             for H in p.robot_mass_range_kg:
                 r2 = dataclasses.replace(robot, mass_kg=float(H))
-                l2 = dl.location_margins(mode, r2, p.human(ks[-1]), sensor, p.compliant_uses_measured_force,
-                                         1.0 / p.control_period_s)
+                l2 = dl.location_margins(
+                    mode, r2, p.human(ks[-1]), sensor, p.compliant_uses_measured_force, 1.0 / p.control_period_s
+                )
                 rng[f"{H:.4g}"] = {n: d["margins"].delay_margin_s for n, d in l2.items()}
             margins[mode]["delay_margin_over_H_e_s"] = rng
-    res["sampled_data"] = {mode: sd.sampled_data_summary(robot, p.human(ks[-1]), mode, p.control_period_s,
-                                                         p.sensor_rate_Hz, p.sensor_delay_s)
-                           for mode, robot in robots.items()}
-    res["sampled_data"]["model"] = (f"exact ZOH discretisation at {1 / p.control_period_s:g} Hz control, "
-                                    f"{p.sensor_rate_Hz:g} Hz sample-and-hold sensor (tracking), delays in samples")
+    res["sampled_data"] = {
+        mode: sd.sampled_data_summary(
+            robot, p.human(ks[-1]), mode, p.control_period_s, p.sensor_rate_Hz, p.sensor_delay_s
+        )
+        for mode, robot in robots.items()
+    }
+    res["sampled_data"]["model"] = (
+        f"exact ZOH discretisation at {1 / p.control_period_s:g} Hz control, "
+        f"{p.sensor_rate_Hz:g} Hz sample-and-hold sensor (tracking), delays in samples"
+    )
     for mode, sdm in res["sampled_data"].items():
         if isinstance(sdm, dict) and not sdm["stable"]:
-            warn.append(f"sampled-data {mode} loop UNSTABLE: spectral radius {sdm['spectral_radius_per_step']:.6g} >= 1")
+            warn.append(
+                f"sampled-data {mode} loop UNSTABLE: spectral radius {sdm['spectral_radius_per_step']:.6g} >= 1"
+            )
     res["proof"] = _proof(p, Lam, K, unc, robots, ks, sensor)
     res["provenance"] = dict(p.provenance)
     if p.robot_mass_range_kg is not None:  # the DART Sawyer's Lambda (x-y block eigenvalues) along the path
         res["robot_mass_range_kg"] = list(p.robot_mass_range_kg)
         res["robot_mass_worst_case_kg"] = robots[p.mode].mass_kg
-    res["sensor"] = {"rate_Hz": p.sensor_rate_Hz, "transport_delay_s": p.sensor_delay_s,
-                     "effective_delay_s": sensor.effective_delay_s, "pade_order": p.pade_order,
-                     "cutoff_Hz": p.sensor_cutoff_Hz}
-    res["human"] = {"mass_kg": p.human_mass_kg, "damping_Ns_per_m": p.human_damping_Ns_per_m,
-                    "stiffness_N_per_m": ks}
+    res["sensor"] = {
+        "rate_Hz": p.sensor_rate_Hz,
+        "transport_delay_s": p.sensor_delay_s,
+        "effective_delay_s": sensor.effective_delay_s,
+        "pade_order": p.pade_order,
+        "cutoff_Hz": p.sensor_cutoff_Hz,
+    }
+    res["human"] = {"mass_kg": p.human_mass_kg, "damping_Ns_per_m": p.human_damping_Ns_per_m, "stiffness_N_per_m": ks}
     res["margins"] = margins
     top = margins[p.mode]
     res["gain_margin_dB"] = top["gain_margin_dB"]
@@ -464,27 +541,46 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
     # ---- figures ------------------------------------------------------------------------------
     for mode, (L, k) in loops.items():
         in_loop = margins[mode]["sensor_in_loop"]
-        title = (f"{mode} mode, k_h = {k:g} N/m, " + (f"sensor delay {sensor.effective_delay_s * 1e3:.3g} ms"
-                                                       if in_loop else "sensor not in the loop"))
+        title = f"{mode} mode, k_h = {k:g} N/m, " + (
+            f"sensor delay {sensor.effective_delay_s * 1e3:.3g} ms" if in_loop else "sensor not in the loop"
+        )
         mm = mg.loop_margins(L)
         if not np.all(np.asarray(L.num[0][0]) == 0):
             figures.append(mg.plot_bode(L, out / f"bode_{mode}.png", title, mm).name)
             figures.append(mg.plot_nyquist(L, out / f"nyquist_{mode}.png", title, mm).name)
     k_sweep = np.logspace(0.0, 5.0, 31)
-    sweeps_k = {mode: mg.sweep_human_stiffness(mode, r, p.human(ks[0]), sensor, k_sweep, p.compliant_uses_measured_force)
-                for mode, r in robots.items()}
-    figures.append(mg.plot_margin_sweep(k_sweep, sweeps_k, out / "margins_vs_human_stiffness.png",
-                                        "human stiffness k_h [N/m]",
-                                        f"sensor delay {sensor.effective_delay_s * 1e3:.3g} ms").name)
+    sweeps_k = {
+        mode: mg.sweep_human_stiffness(mode, r, p.human(ks[0]), sensor, k_sweep, p.compliant_uses_measured_force)
+        for mode, r in robots.items()
+    }
+    figures.append(
+        mg.plot_margin_sweep(
+            k_sweep,
+            sweeps_k,
+            out / "margins_vs_human_stiffness.png",
+            "human stiffness k_h [N/m]",
+            f"sensor delay {sensor.effective_delay_s * 1e3:.3g} ms",
+        ).name
+    )
     d_sweep = np.linspace(0.0, 0.2, 21)
     sweeps_d = {}
     for mode, r in robots.items():
-        sweeps_d[f"{mode} k_h={ks[-1]:g}"] = mg.sweep_sensor_delay(mode, r, p.human(ks[-1]), sensor, d_sweep,
-                                                                 p.compliant_uses_measured_force)
+        sweeps_d[f"{mode} k_h={ks[-1]:g}"] = mg.sweep_sensor_delay(
+            mode, r, p.human(ks[-1]), sensor, d_sweep, p.compliant_uses_measured_force
+        )
         sweeps_d[f"{mode} k_h={p.stiff_arm_N_per_m:g}"] = mg.sweep_sensor_delay(
-            mode, r, p.human(p.stiff_arm_N_per_m), sensor, d_sweep, p.compliant_uses_measured_force)
-    figures.append(mg.plot_margin_sweep(d_sweep, sweeps_d, out / "margins_vs_sensor_delay.png",
-                                        "sensor transport delay [s] (+ half sample)", "", logx=False).name)
+            mode, r, p.human(p.stiff_arm_N_per_m), sensor, d_sweep, p.compliant_uses_measured_force
+        )
+    figures.append(
+        mg.plot_margin_sweep(
+            d_sweep,
+            sweeps_d,
+            out / "margins_vs_sensor_delay.png",
+            "sensor transport delay [s] (+ half sample)",
+            "",
+            logx=False,
+        ).name
+    )
     res["sweeps"] = {
         "human_stiffness_N_per_m": k_sweep,
         "vs_human_stiffness": {m: [x.to_dict() for x in v] for m, v in sweeps_k.items()},
@@ -512,8 +608,11 @@ def _proof(p: AnalysisParams, Lam, K, unc, robots, ks, sensor) -> dict:
             samples = [k * np.eye(n) for k in np.linspace(unc.k_lo, unc.k_hi, 9)]
         else:
             rng = np.random.default_rng(p.seed)
-            samples = ([unc.matrix(d) for d in unc.vertices()] if unc.shape == "box" else
-                       [unc.matrix(v / np.linalg.norm(v)) for v in rng.standard_normal((64, unc.m))])
+            samples = (
+                [unc.matrix(d) for d in unc.vertices()]
+                if unc.shape == "box"
+                else [unc.matrix(v / np.linalg.norm(v)) for v in rng.standard_normal((64, unc.m))]
+            )
         Lam_set = Lam if Lam.shape == samples[0].shape else float(Lam[0, 0]) * np.eye(samples[0].shape[0])
         out["common_lyapunov"] = pf.common_lyapunov(Lam_set, samples)
         if isinstance(unc, cv.KhInterval):
@@ -521,24 +620,31 @@ def _proof(p: AnalysisParams, Lam, K, unc, robots, ks, sensor) -> dict:
         elif unc.shape == "box":
             verts, kind = samples, "box vertices"
         else:  # the ball |delta|_2 <= 1 lies in the box |delta_i| <= 1: its vertices (conservative)
-            verts, kind = [unc.matrix(d) for d in cv.StiffnessSet(unc.K0, unc.directions, "box").vertices()], \
-                "vertices of the box around the ball (conservative)"
+            verts, kind = (
+                [unc.matrix(d) for d in cv.StiffnessSet(unc.K0, unc.directions, "box").vertices()],
+                "vertices of the box around the ball (conservative)",
+            )
         lm = lmi.common_lyapunov_lmi(Lam_set, verts, exact_hull=not kind.endswith("(conservative)"))
         lm["vertex_kind"] = kind
         out["common_lyapunov_lmi"] = lm
     lam = float(np.mean(np.diag(Lam)))
     mode_robot = robots[p.mode]
     if p.waypoint_count and p.waypoint_spacing_m and p.planner_speed_m_per_s:
-        out["lifted_map"] = pf.lifted_map(mode_robot, p.human(ks[-1]), lam, float(np.max(np.linalg.eigvalsh(K))),
-                                          p.waypoint_spacing_m,
-                                          p.waypoint_count, p.planner_speed_m_per_s)
+        out["lifted_map"] = pf.lifted_map(
+            mode_robot,
+            p.human(ks[-1]),
+            lam,
+            float(np.max(np.linalg.eigvalsh(K))),
+            p.waypoint_spacing_m,
+            p.waypoint_count,
+            p.planner_speed_m_per_s,
+        )
         out["lifted_map"].pop("G")
     rho = out["transient_growth"]["spectral_radius"]
     if p.adam_alpha_m is not None:
         out["adam"] = pf.adam_step_bound(p.adam_alpha_m, p.adam_beta1, p.adam_beta2, p.max_replans_per_segment, rho)
         out["adam"]["per_waypoint_per_iteration_m"] = out["adam"]["per_iteration_m"]
-    out["passivity"] = {mode: pf.passivity(r, mode, p.sensor_delay_s, p.sensor_rate_Hz)
-                        for mode, r in robots.items()}
+    out["passivity"] = {mode: pf.passivity(r, mode, p.sensor_delay_s, p.sensor_rate_Hz) for mode, r in robots.items()}
     hm = [0.5, 1.5, 3.0]
     hd = [5.0, 20.0, 40.0]
     h0 = p.human(ks[-1])
@@ -554,5 +660,3 @@ def _proof(p: AnalysisParams, Lam, K, unc, robots, ks, sensor) -> dict:
             rows.append(row)
     out["human_mass_damping"] = rows
     return out
-
-

@@ -87,12 +87,11 @@ def _discrete_plant(robot: RobotImpedance, human: HumanArm, h: float, exchange: 
         return Ad, Bdr, C, D
     m, k, d = human.mass_kg, human.stiffness_N_per_m, human.damping_Ns_per_m
     kc, dc = human.contact_stiffness_N_per_m, human.contact_damping_Ns_per_m
-    Adh, Bdh = zoh(np.array([[0.0, 1.0], [-(k + kc) / m, -(d + dc) / m]]),
-                   np.array([[0.0, 0.0], [kc / m, dc / m]]), h)
+    Adh, Bdh = zoh(np.array([[0.0, 1.0], [-(k + kc) / m, -(d + dc) / m]]), np.array([[0.0, 0.0], [kc / m, dc / m]]), h)
     Ad = np.zeros((4, 4))
     Ad[:2, :2], Ad[2:, 2:] = Adr, Adh
-    Ad[:2] += Bdr @ C[2:3, :]        # the robot feels F_k, held
-    Ad[2:, :2] += Bdh                # the hand sees X_k, V_k, held
+    Ad[:2] += Bdr @ C[2:3, :]  # the robot feels F_k, held
+    Ad[2:, :2] += Bdh  # the hand sees X_k, V_k, held
     Bd = np.vstack([Bdr, np.zeros((2, 1))])
     return Ad, Bd, C, D
 
@@ -117,8 +116,12 @@ class SampledLoop:
             raise ConfigError(_WHERE, "mode", self.mode, '"compliant" or "tracking"')
         n = self.control_period_s * self.sensor_rate_Hz
         if not (self.control_period_s > 0 and self.sensor_rate_Hz > 0) or abs(1 / n - round(1 / n)) > 1e-9:
-            raise ConfigError(_WHERE, "sensor_rate_Hz", self.sensor_rate_Hz,
-                              f"a rate whose period is a whole number of control steps of {self.control_period_s} s")
+            raise ConfigError(
+                _WHERE,
+                "sensor_rate_Hz",
+                self.sensor_rate_Hz,
+                f"a rate whose period is a whole number of control steps of {self.control_period_s} s",
+            )
         if int(self.robot_delay_samples) != self.robot_delay_samples or self.robot_delay_samples < 0:
             raise ConfigError(_WHERE, "robot_delay_samples", self.robot_delay_samples, "an integer >= 0")
         if self.exchange not in EXCHANGES:
@@ -244,7 +247,7 @@ class SampledLoop:
     def stable(self) -> bool:
         return self.spectral_radius() < 1.0
 
-    def with_(self, **kw) -> "SampledLoop":
+    def with_(self, **kw) -> SampledLoop:
         import dataclasses
 
         return dataclasses.replace(self, **kw)
@@ -317,19 +320,36 @@ def gain_margin(loop: SampledLoop, which: str, hi: float = 1e3) -> float:
     return math.inf
 
 
-def sampled_data_summary(robot: RobotImpedance, human: HumanArm, mode: str, control_period_s: float,
-                         sensor_rate_Hz: float, sensor_delay_s: float, robot_delay_samples: int = 0) -> dict:
+def sampled_data_summary(
+    robot: RobotImpedance,
+    human: HumanArm,
+    mode: str,
+    control_period_s: float,
+    sensor_rate_Hz: float,
+    sensor_delay_s: float,
+    robot_delay_samples: int = 0,
+) -> dict:
     """Spectral radius, gain margins and critical delays (samples and s) of one loop."""
-    loop = SampledLoop(robot, human, mode, control_period_s, sensor_rate_Hz,
-                       sensor_delay_s if mode == "tracking" else 0.0, robot_delay_samples)
+    loop = SampledLoop(
+        robot,
+        human,
+        mode,
+        control_period_s,
+        sensor_rate_Hz,
+        sensor_delay_s if mode == "tracking" else 0.0,
+        robot_delay_samples,
+    )
     rho = loop.spectral_radius()
     d_crit = critical_robot_delay_samples(loop)
     out = {
-        "mode": mode, "control_period_s": control_period_s,
-        "sensor_rate_Hz": sensor_rate_Hz, "sensor_in_loop": mode == "tracking",
+        "mode": mode,
+        "control_period_s": control_period_s,
+        "sensor_rate_Hz": sensor_rate_Hz,
+        "sensor_in_loop": mode == "tracking",
         "sensor_delay_s": sensor_delay_s if mode == "tracking" else None,
         "robot_delay_samples": robot_delay_samples,
-        "spectral_radius_per_step": rho, "stable": rho < 1.0,
+        "spectral_radius_per_step": rho,
+        "stable": rho < 1.0,
         "impedance_gain_margin": gain_margin(loop, "impedance"),
         "critical_robot_delay_samples": d_crit,
         "critical_robot_delay_s": None if d_crit is None else d_crit * control_period_s,

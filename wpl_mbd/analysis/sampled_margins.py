@@ -80,7 +80,8 @@ def discrete_margins(loop: SampledLoop, n_grid: int = 3000) -> dict:
     dm = min(falling, key=lambda c: c.delay_margin_samples) if falling else None
     return {
         "broken_at": "sensor output (held measured force)" if loop.mode == "tracking" else "robot impedance force",
-        "dt_s": dt, "nyquist_rad_s": wn,
+        "dt_s": dt,
+        "nyquist_rad_s": wn,
         "crossovers": [c.__dict__ for c in cross],
         "phase_margin_deg": pm_head.phase_margin_deg if pm_head else math.inf,
         "crossover_rad_s": pm_head.w_rad_s if pm_head else None,
@@ -102,8 +103,8 @@ def closed_loop_with_delay(loop: SampledLoop, d: int) -> np.ndarray:
     N = n + d
     M = np.zeros((N, N))
     M[:n, :n] = A
-    M[:n, n + d - 1] = -B[:, 0]   # the oldest delayed output drives the input
-    M[n, :n] = C[0]               # y_k enters the delay line
+    M[:n, n + d - 1] = -B[:, 0]  # the oldest delayed output drives the input
+    M[n, :n] = C[0]  # y_k enters the delay line
     for i in range(1, d):
         M[n + i, n + i - 1] = 1.0
     return M

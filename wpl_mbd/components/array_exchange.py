@@ -9,7 +9,7 @@ of ``description.outputs``). The values and their meaning are those of ``set_inp
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 
 class ArrayExchange:

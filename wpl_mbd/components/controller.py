@@ -13,8 +13,8 @@ at that speed), ``hand`` (the measured hand's progress along P_0 -> P_N moves it
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -64,17 +64,29 @@ class IterationRecord:
 class ControllerBlock(Component):
     """Adam+ILC controller block (or a baseline): outputs the reference, reads the force."""
 
-    def __init__(self, method: WaypointMethod, iterations: int, speed_m_per_s: float,
-                 path_point_spacing_m: float, return_speed_m_per_s: float, step_s: float,
-                 iteration_timeout_s: float = 3600.0, replan_from: str = "reference",
-                 name: str = "controller", progress: str = "planner", hand_spacing_m: float | None = None) -> None:
+    def __init__(
+        self,
+        method: WaypointMethod,
+        iterations: int,
+        speed_m_per_s: float,
+        path_point_spacing_m: float,
+        return_speed_m_per_s: float,
+        step_s: float,
+        iteration_timeout_s: float = 3600.0,
+        replan_from: str = "reference",
+        name: str = "controller",
+        progress: str = "planner",
+        hand_spacing_m: float | None = None,
+    ) -> None:
         super().__init__(name)
         if replan_from not in REPLAN_FROM:
             raise ComponentError(name, None, f"replan_from = {replan_from!r}: must be one of {REPLAN_FROM}")
         if progress not in PROGRESS:
             raise ComponentError(name, None, f"progress = {progress!r}: must be one of {PROGRESS}")
         if progress != "planner" and not (hand_spacing_m is not None and hand_spacing_m > 0):
-            raise ComponentError(name, None, f"progress = {progress!r} needs hand_spacing_m > 0, got {hand_spacing_m!r}")
+            raise ComponentError(
+                name, None, f"progress = {progress!r} needs hand_spacing_m > 0, got {hand_spacing_m!r}"
+            )
         self.description = _description(replan_from, progress)
         self.progress, self.hand_spacing = progress, hand_spacing_m
         self.method, self.iterations = method, int(iterations)
@@ -111,8 +123,12 @@ class ControllerBlock(Component):
         p, v = self.reference.position.tolist(), self.reference.velocity.tolist()
         eps = self.method.walker.force_function_N if self.method.walker is not None else 0.0
         return {
-            "ref_pos_x_m": p[0], "ref_pos_y_m": p[1], "ref_pos_z_m": p[2],
-            "ref_vel_x_m_per_s": v[0], "ref_vel_y_m_per_s": v[1], "ref_vel_z_m_per_s": v[2],
+            "ref_pos_x_m": p[0],
+            "ref_pos_y_m": p[1],
+            "ref_pos_z_m": p[2],
+            "ref_vel_x_m_per_s": v[0],
+            "ref_vel_y_m_per_s": v[1],
+            "ref_vel_z_m_per_s": v[2],
             "iteration": float(self.method.iteration),
             "learning": 1.0 if self._phase == "learning" else 0.0,
             "force_function_N": eps,
@@ -120,13 +136,19 @@ class ControllerBlock(Component):
 
     def do_step(self, t: float, h: float) -> None:
         if abs(h - self.h) > 1e-12 * self.h:
-            raise ComponentError(self.name, t, f"communication step {h} s differs from the planner's step_s = {self.h} s")
+            raise ComponentError(
+                self.name, t, f"communication step {h} s differs from the planner's step_s = {self.h} s"
+            )
         if self._phase == "learning":
             self._learn(t)
         if self._phase == "learning":
             if t - self._t_start > self.timeout_s:
-                raise ComponentError(self.name, t, f"iteration {self.method.iteration} did not reach P_N "
-                                     f"within iteration_timeout_s = {self.timeout_s} s")
+                raise ComponentError(
+                    self.name,
+                    t,
+                    f"iteration {self.method.iteration} did not reach P_N "
+                    f"within iteration_timeout_s = {self.timeout_s} s",
+                )
             self._at_point = self.hand.advance(self._measured) if self.hand is not None else self.planner.advance()
         elif self._phase == "returning":
             self.planner.advance()
@@ -149,7 +171,11 @@ class ControllerBlock(Component):
             decision = self.method.observe(self._point(), self._force.copy(), self.reference.segment_done)
         else:
             return
-        if decision.kind is DecisionKind.RETARGET and self.hand is not None and not self._progress_left(decision.target):
+        if (
+            decision.kind is DecisionKind.RETARGET
+            and self.hand is not None
+            and not self._progress_left(decision.target)
+        ):
             decision = self.method.finish_waypoint(self._force.copy())
         if decision.kind in (DecisionKind.RETARGET, DecisionKind.NEXT):
             self.reference.plan(decision.target, start=self._point())

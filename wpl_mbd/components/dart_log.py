@@ -41,10 +41,10 @@ class DartWarnings:
     def total(self) -> int:
         return sum(self.counts.values())
 
-    def capture(self) -> "DartWarnings":
+    def capture(self) -> DartWarnings:
         return self
 
-    def __enter__(self) -> "DartWarnings":
+    def __enter__(self) -> DartWarnings:
         if self._saved < 0:
             self._file = tempfile.TemporaryFile()
             self._fd, self._saved = self._file.fileno(), os.dup(2)

@@ -39,16 +39,16 @@ from __future__ import annotations
 import math
 import sys
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import dartpy as dart
 import numpy as np
 from scipy.linalg.lapack import dposv
 
-from .array_exchange import ArrayExchange
 from ..errors import ComponentError, ConfigError
 from . import robot_plant
+from .array_exchange import ArrayExchange
 from .dart_log import DartWarnings
 from .impedance_kernel import NOT_POSITIVE_DEFINITE, SATURATED, hand_outputs, impedance_torque
 from .protocol import Component, ComponentDescription, Port
@@ -68,8 +68,7 @@ _INPUTS = (
     *(Port(f"ref_vel_{a}_m_per_s", "m/s", f"reference hand velocity {a}", 0.0) for a in _AXES),
     *(Port(f"ref_acc_{a}_m_per_s2", "m/s2", f"reference hand acceleration {a}", 0.0) for a in _AXES),
     *(Port(f"ext_force_{a}_N", "N", f"external (human) force on the hand {a}", 0.0) for a in _AXES),
-    *(Port(f"meas_force_{a}_N", "N", f"force sensor reading {a}, cancelled in tracking mode", 0.0)
-      for a in _AXES),
+    *(Port(f"meas_force_{a}_N", "N", f"force sensor reading {a}, cancelled in tracking mode", 0.0) for a in _AXES),
 )
 _OUTPUTS = (
     *(Port(f"pos_{a}_m", "m", f"hand position {a}, task frame") for a in _AXES),
@@ -123,13 +122,20 @@ _PARAMETERS: dict[str, tuple] = {
     "start_y_m": ("m", 0.5, -1.5, 1.5, "initial hand position y, task frame"),
     "start_z_m": ("m", 0.0, -1.5, 1.5, "initial hand position z, task frame"),
     "control_period_s": ("s", 0.001, 1e-4, 0.01, "DART and control step"),
-    "plant": ("1", "ideal", None, None, 'plant preset: "ideal" (plant = model) or "real" (payload, friction, '
-              "model error, delay, noise); the plant parameters below override it"),
+    "plant": (
+        "1",
+        "ideal",
+        None,
+        None,
+        'plant preset: "ideal" (plant = model) or "real" (payload, friction, '
+        "model error, delay, noise); the plant parameters below override it",
+    ),
 }
 #: The plant parameters (robot_plant.PARAMETERS). No start value: one the file leaves out comes
 #: from the ``plant`` preset (a builder that fills declared defaults must not override the preset).
-_PLANT_PARAMETERS = tuple(Port(k, v.unit, f"{v.description} (default: the plant preset's)", None)
-                          for k, v in robot_plant.PARAMETERS.items())
+_PLANT_PARAMETERS = tuple(
+    Port(k, v.unit, f"{v.description} (default: the plant preset's)", None) for k, v in robot_plant.PARAMETERS.items()
+)
 
 MODES = ("tracking", "compliant")
 
@@ -184,9 +190,12 @@ class DartSawyer(Component, ArrayExchange):
         try:
             self.q_start = self.model.solve_ik(start + self.origin, margin_rad=0.05)
         except IKError as exc:
-            raise ConfigError(f"component '{name}'", "start_x_m, start_y_m, start_z_m",
-                              start.tolist(), f"not reachable with task origin "
-                              f"{self.origin.tolist()} m: {exc}") from None
+            raise ConfigError(
+                f"component '{name}'",
+                "start_x_m, start_y_m, start_z_m",
+                start.tolist(),
+                f"not reachable with task origin {self.origin.tolist()} m: {exc}",
+            ) from None
         self.rot_start = self.model.hand_rotation(self.q_start)  # pointing down, held
         self.effort_limits = self.model.effort_limits.copy()
         # the inputs (``_INPUT_NAMES`` order), the required ones not set yet, and whether the law's
@@ -235,8 +244,13 @@ class DartSawyer(Component, ArrayExchange):
         where = f"component '{self.name}'"
         for key in given:
             if key not in _PARAMETERS and key not in robot_plant.PARAMETERS:
-                raise ConfigError(where, key, given[key], f"unknown parameter; allowed: {', '.join(_PARAMETERS)}, "
-                                  "and the plant parameters (docs/components.md)")
+                raise ConfigError(
+                    where,
+                    key,
+                    given[key],
+                    f"unknown parameter; allowed: {', '.join(_PARAMETERS)}, "
+                    "and the plant parameters (docs/components.md)",
+                )
         values = {}
         for key, (unit, default, low, high, _) in _PARAMETERS.items():
             value = given.get(key, default)
@@ -282,8 +296,13 @@ class DartSawyer(Component, ArrayExchange):
         for key, (high, unit) in limits.items():
             if v[key] > high:
                 why = f", Lambda >= {MIN_TASK_MASS_KG} kg" if unit.startswith("N") else ""
-                raise ConfigError(where, key, v[key], f"must be <= {high:.4g}{' ' + unit if unit else ''} with "
-                                  f"control_period_s = {h:g} s (stability of the explicit control law{why})")
+                raise ConfigError(
+                    where,
+                    key,
+                    v[key],
+                    f"must be <= {high:.4g}{' ' + unit if unit else ''} with "
+                    f"control_period_s = {h:g} s (stability of the explicit control law{why})",
+                )
 
     # -- FMI-like protocol ---------------------------------------------------------------
     def initialize(self, t0: float) -> None:
@@ -313,19 +332,26 @@ class DartSawyer(Component, ArrayExchange):
         hand = self._hand
         # Bound dartpy methods used every control step (one tuple unpack instead of many
         # attribute lookups per step).
-        self._state_calls = (skel.getPositions, skel.getVelocities, hand.getJacobian, hand.getTransform,
-                             self._frame)
+        self._state_calls = (skel.getPositions, skel.getVelocities, hand.getJacobian, hand.getTransform, self._frame)
         law_skel, law_hand, self._sync_law_model = skel, hand, None
         if plant.dynamics_differ:  # the law's model: the URDF as given, not stepped by a world
             law_skel = load_skeleton(self.parameters["urdf_path"])
             law_hand = law_skel.getBodyNode("right_hand")
             self._sync_law_model = (law_skel.setPositions, law_skel.setVelocities)
-        self._dynamics_calls = (law_skel.getInvMassMatrix, law_hand.getJacobianClassicDeriv,
-                                law_skel.setAccelerations, law_skel.computeInverseDynamics, law_skel.getForces,
-                                self._frame)
+        self._dynamics_calls = (
+            law_skel.getInvMassMatrix,
+            law_hand.getJacobianClassicDeriv,
+            law_skel.setAccelerations,
+            law_skel.computeInverseDynamics,
+            law_skel.getForces,
+            self._frame,
+        )
         #: the three DART queries of the compiled law (impedance_kernel): M(q), dJ, c(q, dq) + g(q)
-        self._kernel_queries = (law_skel.getMassMatrix, law_hand.getJacobianClassicDeriv,
-                                law_skel.getCoriolisAndGravityForces)
+        self._kernel_queries = (
+            law_skel.getMassMatrix,
+            law_hand.getJacobianClassicDeriv,
+            law_skel.getCoriolisAndGravityForces,
+        )
         self._zero3 = np.zeros(3)
         # the calls and constants of one ideal-plant control step, bound once (one tuple unpack)
         self._ideal_calls = (skel.setForces, hand.setExtForce, self._world.step, self.effort_limits, self._zero3)
@@ -342,8 +368,9 @@ class DartSawyer(Component, ArrayExchange):
         self._noise = np.random.default_rng(plant.noise_seed) if plant.has_noise else None
         self._friction = None
         if plant.has_friction:
-            self._friction = robot_plant.SmoothFriction(plant.coulomb_N_m, plant.viscous_N_m_s_per_rad,
-                                                        plant.velocity_scale_rad_per_s)
+            self._friction = robot_plant.SmoothFriction(
+                plant.coulomb_N_m, plant.viscous_N_m_s_per_rad, plant.velocity_scale_rad_per_s
+            )
             self._set_damping = tuple(skel.getDof(i).setDampingCoefficient for i in range(7))
         if getattr(self, "dart_warnings", None) is not None:
             self.dart_warnings.close()
@@ -390,6 +417,7 @@ class DartSawyer(Component, ArrayExchange):
             if required:
                 self._unset.difference_update(required)
                 required.clear()
+
         return set_values
 
     def output_values(self) -> list:
@@ -407,14 +435,20 @@ class DartSawyer(Component, ArrayExchange):
         if h != self._checked_h:
             n = round(h / self.period)
             if n < 1 or abs(n * self.period - h) > 1e-9 * max(1.0, h):
-                raise ComponentError(self.name, t, f"communication step h = {h!r} s is not a positive "
-                                     f"multiple of control_period_s = {self.period!r} s")
+                raise ComponentError(
+                    self.name,
+                    t,
+                    f"communication step h = {h!r} s is not a positive "
+                    f"multiple of control_period_s = {self.period!r} s",
+                )
             self._checked_h, self._n = h, n
         if self._unset:  # required inputs never become unset once set
             missing = [k for k in _INPUT_NAMES if k in self._unset]
             raise ComponentError(self.name, t, f"required inputs not set: {', '.join(missing)}")
         if self._law_dirty:
-            self._kernel_held = np.concatenate(self._law_inputs(self._u.copy()))  # [c; a_r; f]: impedance_kernel's layout
+            self._kernel_held = np.concatenate(
+                self._law_inputs(self._u.copy())
+            )  # [c; a_r; f]: impedance_kernel's layout
             self._law_dirty = False
         f_ext = self._f_ext  # a view of the held inputs: setExtForce copies it, nothing sets it meanwhile
         # World.step clears the external forces, so a zero force needs no setExtForce call.
@@ -433,8 +467,12 @@ class DartSawyer(Component, ArrayExchange):
             nonfinite = [m for m in warnings.latest if m.find("Non-finite") >= 0]
             if nonfinite:  # DART zeroes the accelerations and goes on: the arm would freeze silently
                 inputs = ", ".join(f"{k} = {v!r}" for k, v in self.inputs.items() if not math.isfinite(v))
-                raise ComponentError(self.name, t, f"DART: {nonfinite[0]} ({len(nonfinite)} such warnings in "
-                                     f"this step; non-finite inputs: {inputs or 'none'})")
+                raise ComponentError(
+                    self.name,
+                    t,
+                    f"DART: {nonfinite[0]} ({len(nonfinite)} such warnings in "
+                    f"this step; non-finite inputs: {inputs or 'none'})",
+                )
         if law_error is not None:
             raise law_error
         self.t = t + h
@@ -443,8 +481,12 @@ class DartSawyer(Component, ArrayExchange):
 
     def _torque_not_finite(self, t: float, tau: np.ndarray) -> ComponentError:
         inputs = ", ".join(f"{k} = {v!r}" for k, v in self.inputs.items() if not math.isfinite(v))
-        return ComponentError(self.name, t, f"control law torque is not finite ({tau.tolist()}); "
-                              f"{'non-finite inputs: ' + inputs if inputs else 'every input finite'}")
+        return ComponentError(
+            self.name,
+            t,
+            f"control law torque is not finite ({tau.tolist()}); "
+            f"{'non-finite inputs: ' + inputs if inputs else 'every input finite'}",
+        )
 
     def _steps_ideal(self, t, n, f_ext, apply_force) -> None:
         """``n`` control steps with plant = model: the compiled law (``impedance_kernel``), clipped."""
@@ -454,8 +496,20 @@ class DartSawyer(Component, ArrayExchange):
         held, pose_gain, gains, max_abs = self._kernel_held, self._pose_gain, self._kernel_gains, self.max_abs_torque
         q, dq, jac, pose = self._state
         for _ in range(n):
-            tau, status = impedance_torque(q, dq, jac, pose, mass_matrix(), jacobian_deriv(world), coriolis_gravity(),
-                                           held, pose_gain, gains, limits, max_abs)
+            tau, status = impedance_torque(
+                q,
+                dq,
+                jac,
+                pose,
+                mass_matrix(),
+                jacobian_deriv(world),
+                coriolis_gravity(),
+                held,
+                pose_gain,
+                gains,
+                limits,
+                max_abs,
+            )
             if status:
                 tau = self._irregular_torque(t, (q, dq, jac, pose), tau, status, max_abs)
             set_forces(tau)
@@ -478,8 +532,17 @@ class DartSawyer(Component, ArrayExchange):
         compiles (about 1.5 s with an empty cache) or loads them (~0.15 s) here, not in the first
         ``do_step`` (a real-time loop would miss its first deadlines)."""
         mass_matrix, jacobian_deriv, coriolis_gravity = self._kernel_queries
-        impedance_torque(*self._state, mass_matrix(), jacobian_deriv(self._frame), coriolis_gravity(), np.zeros(15),
-                         self._pose_gain, self._kernel_gains, self.effort_limits, np.zeros(7))
+        impedance_torque(
+            *self._state,
+            mass_matrix(),
+            jacobian_deriv(self._frame),
+            coriolis_gravity(),
+            np.zeros(15),
+            self._pose_gain,
+            self._kernel_gains,
+            self.effort_limits,
+            np.zeros(7),
+        )
         hand_outputs(*self._state, self.origin)
 
     def _irregular_torque(self, t, state, tau, status, max_abs) -> np.ndarray:
@@ -513,7 +576,13 @@ class DartSawyer(Component, ArrayExchange):
         set_forces, set_ext_force, step = self._skel.setForces, self._hand.setExtForce, self._world.step
         read_state, limits, zero3 = self._read_state, self.effort_limits, self._zero3
         mass_matrix, jacobian_deriv, coriolis_gravity = self._kernel_queries
-        held, pose_gain, gains, no_max, world = self._kernel_held, self._pose_gain, self._kernel_gains, self._no_max, self._frame
+        held, pose_gain, gains, no_max, world = (
+            self._kernel_held,
+            self._pose_gain,
+            self._kernel_gains,
+            self._no_max,
+            self._frame,
+        )
         sync, delay, noise, friction = self._sync_law_model, self._delay, self._noise, self._friction
         sigma = self.plant.noise_sigma_N_m
         state = self._state
@@ -521,8 +590,9 @@ class DartSawyer(Component, ArrayExchange):
             if sync is not None:
                 sync[0](state[0])
                 sync[1](state[1])
-            tau, status = impedance_torque(*state, mass_matrix(), jacobian_deriv(world), coriolis_gravity(),
-                                           held, pose_gain, gains, limits, no_max)
+            tau, status = impedance_torque(
+                *state, mass_matrix(), jacobian_deriv(world), coriolis_gravity(), held, pose_gain, gains, limits, no_max
+            )
             if status:
                 tau = self._irregular_torque(t, state, tau, status, no_max)
             self.last_command = tau

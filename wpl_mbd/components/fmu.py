@@ -38,9 +38,9 @@ import os
 import shutil
 import tempfile
 import zipfile
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping
 
 from wpl_mbd.components.array_exchange import ArrayExchange
 from wpl_mbd.components.fmu_check import check_fmu_file
@@ -57,11 +57,24 @@ UNSPECIFIED = ""
 
 #: FMU unit spellings mapped to the protocol's unit strings (protocol.UNITS); others are kept.
 UNIT_ALIASES = {
-    "": "1", "-": "1", "1/1": "1",
-    "m/s^2": "m/s2", "m/s/s": "m/s2", "m.s-2": "m/s2", "m/s**2": "m/s2",
-    "m.s-1": "m/s", "rad.s-1": "rad/s",
-    "Nm": "N.m", "N*m": "N.m", "N m": "N.m", "m.N": "N.m",
-    "N*s/m": "N.s/m", "Ns/m": "N.s/m", "N.s.m-1": "N.s/m", "N.m-1": "N/m", "N*m^-1": "N/m",
+    "": "1",
+    "-": "1",
+    "1/1": "1",
+    "m/s^2": "m/s2",
+    "m/s/s": "m/s2",
+    "m.s-2": "m/s2",
+    "m/s**2": "m/s2",
+    "m.s-1": "m/s",
+    "rad.s-1": "rad/s",
+    "Nm": "N.m",
+    "N*m": "N.m",
+    "N m": "N.m",
+    "m.N": "N.m",
+    "N*s/m": "N.s/m",
+    "Ns/m": "N.s/m",
+    "N.s.m-1": "N.s/m",
+    "N.m-1": "N/m",
+    "N*m^-1": "N/m",
     "sec": "s",
 }
 
@@ -159,10 +172,26 @@ def _bound(v, key: str) -> float | None:
 def _variable(v) -> FmuVariable:
     unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType is not None else None)
     declared = v.declaredType.name if v.declaredType is not None else None
-    items = tuple((i.name, int(i.value)) for i in v.declaredType.items) if v.type == "Enumeration" and \
-        v.declaredType is not None else ()
-    return FmuVariable(v.name, v.valueReference, v.type, v.causality, v.variability, fmu_unit(unit), _start(v),
-                       v.description or "", v.initial, _bound(v, "min"), _bound(v, "max"), declared, items)
+    items = (
+        tuple((i.name, int(i.value)) for i in v.declaredType.items)
+        if v.type == "Enumeration" and v.declaredType is not None
+        else ()
+    )
+    return FmuVariable(
+        v.name,
+        v.valueReference,
+        v.type,
+        v.causality,
+        v.variability,
+        fmu_unit(unit),
+        _start(v),
+        v.description or "",
+        v.initial,
+        _bound(v, "min"),
+        _bound(v, "max"),
+        declared,
+        items,
+    )
 
 
 def _extract(path: Path, digest: str) -> Path:
@@ -225,8 +254,12 @@ def load_fmu(fmu: str | os.PathLike, component: str = "?") -> FmuInfo:
     unzip_dir = _extract(path, digest)
     md = read_model_description(str(unzip_dir / "modelDescription.xml"))
     if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ComponentError(component, None, f"{path} is not an FMI 2.0 co-simulation FMU "
-                             f"(fmiVersion {md.fmiVersion}, coSimulation: {md.coSimulation is not None})")
+        raise ComponentError(
+            component,
+            None,
+            f"{path} is not an FMI 2.0 co-simulation FMU "
+            f"(fmiVersion {md.fmiVersion}, coSimulation: {md.coSimulation is not None})",
+        )
     _ensure_binary(unzip_dir, md, component)
     variables = {v.name: _variable(v) for v in md.modelVariables}
     info = FmuInfo(path, digest, unzip_dir, md, variables, _describe(md, variables))
@@ -236,9 +269,20 @@ def load_fmu(fmu: str | os.PathLike, component: str = "?") -> FmuInfo:
 
 def _describe(md, variables: Mapping[str, FmuVariable]) -> ComponentDescription:
     def ports(causality):
-        return tuple(Port(v.name, v.unit, v.description, v.start if causality != "output" else None, min=v.min,
-                          max=v.max, type=v.type, declared_type=v.declared_type if v.type == "Enumeration" else None)
-                     for v in variables.values() if v.causality == causality)
+        return tuple(
+            Port(
+                v.name,
+                v.unit,
+                v.description,
+                v.start if causality != "output" else None,
+                min=v.min,
+                max=v.max,
+                type=v.type,
+                declared_type=v.declared_type if v.type == "Enumeration" else None,
+            )
+            for v in variables.values()
+            if v.causality == causality
+        )
 
     inputs, outputs = ports("input"), ports("output")
     input_names = [p.name for p in inputs]
@@ -252,8 +296,13 @@ def _describe(md, variables: Mapping[str, FmuVariable]) -> ComponentDescription:
             pairs.update((i, out.name) for i in names)
         feedthrough = frozenset(pairs)
     return ComponentDescription(
-        kind=f"fmu:{md.coSimulation.modelIdentifier}", inputs=inputs, outputs=outputs,
-        parameters=ports("parameter"), feedthrough=feedthrough, description=md.description or "")
+        kind=f"fmu:{md.coSimulation.modelIdentifier}",
+        inputs=inputs,
+        outputs=outputs,
+        parameters=ports("parameter"),
+        feedthrough=feedthrough,
+        description=md.description or "",
+    )
 
 
 def describe_fmu(fmu: str | os.PathLike) -> ComponentDescription:
@@ -264,7 +313,7 @@ def describe_fmu(fmu: str | os.PathLike) -> ComponentDescription:
 class _Fmi:
     """The one checked path for FMI calls of one instance."""
 
-    def __init__(self, slave, owner: "FmuComponent") -> None:
+    def __init__(self, slave, owner: FmuComponent) -> None:
         self._functions = slave._functions
         self._owner = owner
 
@@ -294,8 +343,9 @@ class _Fmi:
             owner._terminated = True
             return
         owner._failed = True
-        raise ComponentError(owner.name, owner._time,
-                             f"{fname} returned {label} (instance '{owner.instance_name}'){owner._log_text()}")
+        raise ComponentError(
+            owner.name, owner._time, f"{fname} returned {label} (instance '{owner.instance_name}'){owner._log_text()}"
+        )
 
 
 class FmuComponent(Component, ArrayExchange):
@@ -320,9 +370,17 @@ class FmuComponent(Component, ArrayExchange):
         Passed to fmi2Instantiate; FMU messages go to the ``wpl_mbd.fmu`` logger.
     """
 
-    def __init__(self, name: str, fmu: str | os.PathLike, parameters: Mapping[str, object] | None = None, *,
-                 start: Mapping[str, object] | None = None, instance_name: str | None = None,
-                 required_inputs: Iterable[str] = (), logging_on: bool = False) -> None:
+    def __init__(
+        self,
+        name: str,
+        fmu: str | os.PathLike,
+        parameters: Mapping[str, object] | None = None,
+        *,
+        start: Mapping[str, object] | None = None,
+        instance_name: str | None = None,
+        required_inputs: Iterable[str] = (),
+        logging_on: bool = False,
+    ) -> None:
         super().__init__(name)
         if isinstance(fmu, str) and not fmu.endswith(".fmu") and os.sep not in fmu and not os.path.exists(fmu):
             from wpl_mbd.fmu_build import ensure_fmu
@@ -335,12 +393,21 @@ class FmuComponent(Component, ArrayExchange):
         required = set(required_inputs)
         unknown = required - set(desc.input_names)
         if unknown:
-            raise ConfigError(str(self.info.path), "required_inputs", sorted(unknown),
-                              f"not inputs of FMU '{self.info.model_identifier}'; inputs: {', '.join(desc.input_names)}")
+            raise ConfigError(
+                str(self.info.path),
+                "required_inputs",
+                sorted(unknown),
+                f"not inputs of FMU '{self.info.model_identifier}'; inputs: {', '.join(desc.input_names)}",
+            )
         if required:
             desc = ComponentDescription(
-                desc.kind, tuple(dataclasses.replace(p, start=None) if p.name in required else p for p in desc.inputs),
-                desc.outputs, desc.parameters, desc.feedthrough, desc.description)
+                desc.kind,
+                tuple(dataclasses.replace(p, start=None) if p.name in required else p for p in desc.inputs),
+                desc.outputs,
+                desc.parameters,
+                desc.feedthrough,
+                desc.description,
+            )
         self.description = desc
         self._slave = None
         self._c = None
@@ -391,7 +458,7 @@ class FmuComponent(Component, ArrayExchange):
             if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 raise ConfigError(file, name, value, f"an integer ({what})")
             typed = int(value)
-            if not -2**31 <= typed <= 2**31 - 1:
+            if not -(2**31) <= typed <= 2**31 - 1:
                 raise ConfigError(file, name, value, f"an FMI Integer, -2147483648 .. 2147483647 ({what})")
         elif t == "Boolean":
             if not isinstance(value, bool):
@@ -410,23 +477,26 @@ class FmuComponent(Component, ArrayExchange):
             else:
                 listed = ", ".join(f"{n!r} ({i})" for n, i in var.items)
                 raise ConfigError(file, name, value, f"one of the items {listed} ({what}, type {var.declared_type!r})")
-        if check_range and t in ("Real", "Integer", "Enumeration") and (
-                (var.min is not None and typed < var.min) or (var.max is not None and typed > var.max)):
+        if (
+            check_range
+            and t in ("Real", "Integer", "Enumeration")
+            and ((var.min is not None and typed < var.min) or (var.max is not None and typed > var.max))
+        ):
             lo = "-inf" if var.min is None else f"{var.min:g}"
             hi = "inf" if var.max is None else f"{var.max:g}"
-            raise ConfigError(file, name, value, f"outside the declared range of {what}: "
-                                                 f"min = {lo}, max = {hi}")
+            raise ConfigError(file, name, value, f"outside the declared range of {what}: min = {lo}, max = {hi}")
         return typed
 
     def _settable_names(self) -> list[str]:
-        return sorted(n for n, v in self.info.variables.items()
-                      if v.settable_before_initialization and v.causality != "parameter")
+        return sorted(
+            n for n, v in self.info.variables.items() if v.settable_before_initialization and v.causality != "parameter"
+        )
 
     def set_parameters(self, values: Mapping[str, object]) -> None:
         """Set parameter values by name (applied at the next initialisation); checks names and types.
 
         Declared ranges of parameters are checked by the model registry when a system file is
-        built (``wpl_mbd.build.registry.check_parameters``) and, for our FMUs, by the FMU itself."""
+        built (``wpl_mbd.assembly.registry.check_parameters``) and, for our FMUs, by the FMU itself."""
         params = {p.name for p in self.description.parameters}
         fmu, file = self.info.model_identifier, str(self.info.path)
         checked = {}
@@ -448,8 +518,13 @@ class FmuComponent(Component, ArrayExchange):
     def check_initialization(self) -> None:
         """Initialise a throw-away instance with this component's parameters and start values, so
         that values the FMU itself refuses (its own checks beyond min/max) fail before any work."""
-        probe = FmuComponent(self.name, self.info.path, self._parameters, start=self._start_values,
-                             instance_name=f"{self.instance_name}-preflight")
+        probe = FmuComponent(
+            self.name,
+            self.info.path,
+            self._parameters,
+            start=self._start_values,
+            instance_name=f"{self.instance_name}-preflight",
+        )
         probe.quiet = True
         try:
             probe.initialize(0.0)
@@ -463,14 +538,24 @@ class FmuComponent(Component, ArrayExchange):
         for name, value in values.items():
             var = self.info.variables.get(name)
             if var is None:
-                raise ConfigError(file, name, value, f"not a variable of FMU '{fmu}'; variables that take a start "
-                                                     f"value: {', '.join(self._settable_names())}")
+                raise ConfigError(
+                    file,
+                    name,
+                    value,
+                    f"not a variable of FMU '{fmu}'; variables that take a start "
+                    f"value: {', '.join(self._settable_names())}",
+                )
             if var.causality == "parameter":
                 raise ConfigError(file, name, value, f"a parameter of FMU '{fmu}': give it under parameters")
             if not var.settable_before_initialization:
-                raise ConfigError(file, name, value, f"{var.causality} of FMU '{fmu}' with initial = "
-                                  f"{var.initial!r}: FMI 2.0 lets a master set only inputs and variables with "
-                                  f"initial = 'exact' or 'approx'; those are: {', '.join(self._settable_names())}")
+                raise ConfigError(
+                    file,
+                    name,
+                    value,
+                    f"{var.causality} of FMU '{fmu}' with initial = "
+                    f"{var.initial!r}: FMI 2.0 lets a master set only inputs and variables with "
+                    f"initial = 'exact' or 'approx'; those are: {', '.join(self._settable_names())}",
+                )
             checked[name] = self._checked(name, value, var.causality if var.causality == "input" else "variable")
         self._start_values.update(checked)
         for name, typed in checked.items():
@@ -489,8 +574,12 @@ class FmuComponent(Component, ArrayExchange):
 
     def _make_callbacks(self):
         from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
 
         messages, name, owner = self._messages, self.name, self
 
@@ -522,26 +611,56 @@ class FmuComponent(Component, ArrayExchange):
 
         md = self.info.model_description
         try:
-            self._slave = FMU2Slave(guid=md.guid, unzipDirectory=str(self.info.unzip_dir),
-                                    modelIdentifier=self.info.model_identifier, instanceName=self.instance_name)
+            self._slave = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=str(self.info.unzip_dir),
+                modelIdentifier=self.info.model_identifier,
+                instanceName=self.instance_name,
+            )
         except Exception as e:  # fmpy raises bare Exception / AttributeError for missing functions
             raise ComponentError(self.name, None, f"cannot load the FMU library of '{md.modelName}': {e}") from e
         fmi = _Fmi(self._slave, self)
-        for fname in ("fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-                      "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2DoStep", "fmi2GetReal",
-                      "fmi2SetReal", "fmi2GetInteger", "fmi2SetInteger", "fmi2GetBoolean", "fmi2SetBoolean",
-                      "fmi2GetString", "fmi2SetString"):
+        for fname in (
+            "fmi2Instantiate",
+            "fmi2FreeInstance",
+            "fmi2SetupExperiment",
+            "fmi2EnterInitializationMode",
+            "fmi2ExitInitializationMode",
+            "fmi2Terminate",
+            "fmi2Reset",
+            "fmi2DoStep",
+            "fmi2GetReal",
+            "fmi2SetReal",
+            "fmi2GetInteger",
+            "fmi2SetInteger",
+            "fmi2GetBoolean",
+            "fmi2SetBoolean",
+            "fmi2GetString",
+            "fmi2SetString",
+        ):
             setattr(self, "_fn_" + fname[4:].lower(), fmi.bind(fname))
         self._fn_get_bool_status = self._slave._functions["fmi2GetBooleanStatus"]  # used inside the check itself
         # the step loop's calls unwrapped, each followed by ``if status: check(name, status)``
         self._check = fmi.check
         raw = self._slave._functions
-        self._raw_setreal, self._raw_getreal, self._raw_dostep = raw["fmi2SetReal"], raw["fmi2GetReal"], raw["fmi2DoStep"]
+        self._raw_setreal, self._raw_getreal, self._raw_dostep = (
+            raw["fmi2SetReal"],
+            raw["fmi2GetReal"],
+            raw["fmi2DoStep"],
+        )
         self._callbacks = self._make_callbacks()
-        self._setters = {"Real": self._fn_setreal, "Integer": self._fn_setinteger,
-                         "Boolean": self._fn_setboolean, "String": self._fn_setstring}
-        self._getters = {"Real": self._fn_getreal, "Integer": self._fn_getinteger,
-                         "Boolean": self._fn_getboolean, "String": self._fn_getstring}
+        self._setters = {
+            "Real": self._fn_setreal,
+            "Integer": self._fn_setinteger,
+            "Boolean": self._fn_setboolean,
+            "String": self._fn_setstring,
+        }
+        self._getters = {
+            "Real": self._fn_getreal,
+            "Integer": self._fn_getinteger,
+            "Boolean": self._fn_getboolean,
+            "String": self._fn_getstring,
+        }
 
     # ---------------------------------------------------------------- protocol
 
@@ -561,11 +680,19 @@ class FmuComponent(Component, ArrayExchange):
         if self._c is None:
             md = self.info.model_description
             resources = (self.info.unzip_dir / "resources").as_uri().encode()
-            self._c = self._fn_instantiate(self.instance_name.encode(), 1, md.guid.encode(), resources,
-                                           ctypes.byref(self._callbacks), 0, 1 if self.logging_on else 0)
+            self._c = self._fn_instantiate(
+                self.instance_name.encode(),
+                1,
+                md.guid.encode(),
+                resources,
+                ctypes.byref(self._callbacks),
+                0,
+                1 if self.logging_on else 0,
+            )
             if not self._c:
-                raise ComponentError(self.name, t0, f"fmi2Instantiate returned NULL (instance "
-                                                    f"'{self.instance_name}'){self._log_text()}")
+                raise ComponentError(
+                    self.name, t0, f"fmi2Instantiate returned NULL (instance '{self.instance_name}'){self._log_text()}"
+                )
         else:
             self._fn_reset(self._c)
         c = self._c
@@ -625,8 +752,12 @@ class FmuComponent(Component, ArrayExchange):
             self._in["Real"][2][self._rin_index[k]] = v
             return
         if k not in self._other_in:
-            raise ComponentError(self.name, self._time, f"set_inputs: '{k}' is not an input of FMU "
-                                 f"'{self.info.model_identifier}'; inputs: {', '.join(self.description.input_names)}")
+            raise ComponentError(
+                self.name,
+                self._time,
+                f"set_inputs: '{k}' is not an input of FMU "
+                f"'{self.info.model_identifier}'; inputs: {', '.join(self.description.input_names)}",
+            )
         t, i = self._other_in[k]
         var = self.info.variables[k]
         bad = None
@@ -641,7 +772,9 @@ class FmuComponent(Component, ArrayExchange):
             bad = "one of the item values " + ", ".join(f"{i} ({n})" for n, i in var.items)
         if bad is not None:
             hint = " (a Real source needs a declared conversion)" if t != "String" else ""
-            raise ComponentError(self.name, self._time, f"set_inputs: {var.type} input '{k}' got {v!r}, needs {bad}{hint}")
+            raise ComponentError(
+                self.name, self._time, f"set_inputs: {var.type} input '{k}' got {v!r}, needs {bad}{hint}"
+            )
         self._in[t][2][i] = _to_buffer(t, v)
 
     def get_outputs(self) -> dict[str, object]:
@@ -668,8 +801,12 @@ class FmuComponent(Component, ArrayExchange):
         sel, vr, buf = self._in["Real"]
         unknown = [n for n in names if n not in self._rin_index]
         if unknown:
-            raise ComponentError(self.name, self._time, f"input_setter: {unknown} are not Real inputs of FMU "
-                                 f"'{self.info.model_identifier}'; Real inputs: {', '.join(sel)}")
+            raise ComponentError(
+                self.name,
+                self._time,
+                f"input_setter: {unknown} are not Real inputs of FMU "
+                f"'{self.info.model_identifier}'; Real inputs: {', '.join(sel)}",
+            )
         idx = [self._rin_index[n] for n in names]
         n_all = len(sel)
         if idx and idx == list(range(idx[0], idx[0] + len(idx))):  # consecutive (or all): views of that range, one call
@@ -684,6 +821,7 @@ class FmuComponent(Component, ArrayExchange):
                     if status:
                         self._check("fmi2SetReal", status)
         else:
+
             def set_values(values):
                 if len(values) != len(idx):  # as the slice paths: no silent truncation
                     raise ValueError(f"{len(values)} values for the {len(idx)} inputs {list(names)}")
@@ -693,6 +831,7 @@ class FmuComponent(Component, ArrayExchange):
                     status = self._raw_setreal(self._c, vr, n_all, buf)
                     if status:
                         self._check("fmi2SetReal", status)
+
         return set_values
 
     def output_values(self) -> list:
@@ -728,8 +867,11 @@ class FmuComponent(Component, ArrayExchange):
         for name in names:
             var = self.info.variables.get(name)
             if var is None or var.type == "String":
-                raise ComponentError(self.name, self._time, f"'{name}' is not a Real/Integer/Boolean variable "
-                                                            f"of FMU '{self.info.model_identifier}'")
+                raise ComponentError(
+                    self.name,
+                    self._time,
+                    f"'{name}' is not a Real/Integer/Boolean variable of FMU '{self.info.model_identifier}'",
+                )
             vr = (fmi2ValueReference * 1)(var.value_reference)
             if var.type == "Real":
                 buf, fn = (fmi2Real * 1)(), self._fn_getreal

@@ -22,10 +22,23 @@ from pathlib import Path, PurePosixPath
 from ..errors import ComponentError, ConfigError
 
 #: Functions every FMI 2.0 co-simulation binary exports (fmpy's FMU2Slave binds these).
-REQUIRED_FUNCTIONS = ("fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-                      "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2DoStep", "fmi2GetReal",
-                      "fmi2SetReal", "fmi2GetInteger", "fmi2SetInteger", "fmi2GetBoolean", "fmi2SetBoolean",
-                      "fmi2GetBooleanStatus")
+REQUIRED_FUNCTIONS = (
+    "fmi2Instantiate",
+    "fmi2FreeInstance",
+    "fmi2SetupExperiment",
+    "fmi2EnterInitializationMode",
+    "fmi2ExitInitializationMode",
+    "fmi2Terminate",
+    "fmi2Reset",
+    "fmi2DoStep",
+    "fmi2GetReal",
+    "fmi2SetReal",
+    "fmi2GetInteger",
+    "fmi2SetInteger",
+    "fmi2GetBoolean",
+    "fmi2SetBoolean",
+    "fmi2GetBooleanStatus",
+)
 LOAD_TIMEOUT_S = 60.0
 _LOADER = """
 import ctypes, sys
@@ -65,8 +78,12 @@ def _open_zip(path: Path, component: str) -> zipfile.ZipFile:
         zf = zipfile.ZipFile(path)
     except zipfile.BadZipFile:
         if head.startswith(b"PK"):
-            raise _fail(component, path, f"is a truncated or damaged zip archive ({size} bytes: it starts like a zip "
-                                         "but its central directory is missing)") from None
+            raise _fail(
+                component,
+                path,
+                f"is a truncated or damaged zip archive ({size} bytes: it starts like a zip "
+                "but its central directory is missing)",
+            ) from None
         raise _fail(component, path, f"is not a zip archive (an FMU is one; this file starts with {head!r})") from None
     try:
         bad = zf.testzip()
@@ -93,15 +110,25 @@ def _model_description(zf: zipfile.ZipFile, path: Path, component: str) -> ET.El
     except ET.ParseError as exc:
         raise _fail(component, path, f"has a modelDescription.xml that is not well-formed XML: {exc}") from None
     if root.tag != "fmiModelDescription":
-        raise _fail(component, path, f"has a modelDescription.xml whose root is <{root.tag}>, not <fmiModelDescription>")
+        raise _fail(
+            component, path, f"has a modelDescription.xml whose root is <{root.tag}>, not <fmiModelDescription>"
+        )
     version = root.get("fmiVersion")
     if version != "2.0":
-        which = ("FMI 1.0" if version == "1.0" else f"FMI {version}" if version and version.startswith("3.")
-                 else f"fmiVersion {version!r}")
-        raise _fail(component, path, f"is an {which} FMU; wpl-mbd runs FMI 2.0 co-simulation FMUs (fmiVersion=\"2.0\")")
+        which = (
+            "FMI 1.0"
+            if version == "1.0"
+            else f"FMI {version}"
+            if version and version.startswith("3.")
+            else f"fmiVersion {version!r}"
+        )
+        raise _fail(component, path, f'is an {which} FMU; wpl-mbd runs FMI 2.0 co-simulation FMUs (fmiVersion="2.0")')
     if root.find("CoSimulation") is None:
-        what = "model exchange only (a <ModelExchange> element" if root.find("ModelExchange") is not None else \
-            "neither co-simulation nor model exchange (no <CoSimulation> element"
+        what = (
+            "model exchange only (a <ModelExchange> element"
+            if root.find("ModelExchange") is not None
+            else "neither co-simulation nor model exchange (no <CoSimulation> element"
+        )
         raise _fail(component, path, f"is {what}, no <CoSimulation>); wpl-mbd runs FMI 2.0 co-simulation FMUs")
     return root
 
@@ -115,9 +142,13 @@ def _fmpy_reads(path: Path, component: str) -> None:
     except ValidationError as exc:
         problems = list(exc.problems)
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise _fail(component, path, f"has a modelDescription.xml that breaks the FMI 2.0 schema: {problems[0]}{more}") from None
+        raise _fail(
+            component, path, f"has a modelDescription.xml that breaks the FMI 2.0 schema: {problems[0]}{more}"
+        ) from None
     except Exception as exc:  # fmpy raises bare Exception, ValueError, KeyError on bad attributes
-        raise _fail(component, path, f"has a modelDescription.xml fmpy cannot read: {type(exc).__name__}: {exc}") from None
+        raise _fail(
+            component, path, f"has a modelDescription.xml fmpy cannot read: {type(exc).__name__}: {exc}"
+        ) from None
 
 
 def _members(zf: zipfile.ZipFile) -> set[str]:
@@ -130,16 +161,30 @@ def _load_in_child(zf: zipfile.ZipFile, folder: str, library: str, path: Path, c
             if info.filename.startswith(folder + "/") and not info.is_dir():
                 zf.extract(info, tmp)
         try:
-            proc = subprocess.run([sys.executable, "-c", _LOADER, str(Path(tmp) / library), *REQUIRED_FUNCTIONS],
-                                  capture_output=True, text=True, timeout=LOAD_TIMEOUT_S)
+            proc = subprocess.run(
+                [sys.executable, "-c", _LOADER, str(Path(tmp) / library), *REQUIRED_FUNCTIONS],
+                capture_output=True,
+                text=True,
+                timeout=LOAD_TIMEOUT_S,
+            )
         except subprocess.TimeoutExpired:
-            raise _fail(component, path, f"has a library {library} that did not load within {LOAD_TIMEOUT_S:g} s") from None
+            raise _fail(
+                component, path, f"has a library {library} that did not load within {LOAD_TIMEOUT_S:g} s"
+            ) from None
     out = (proc.stdout.strip() or proc.stderr.strip()).replace(tmp + "/", "").splitlines()
     detail = out[-1] if out else ""
     if proc.returncode < 0:
-        name = signal.Signals(-proc.returncode).name if -proc.returncode in signal.valid_signals() else str(-proc.returncode)
-        raise _fail(component, path, f"has a library {library} that crashes the process loading it ({name}); "
-                                     "is it truncated or built for another machine?")
+        name = (
+            signal.Signals(-proc.returncode).name
+            if -proc.returncode in signal.valid_signals()
+            else str(-proc.returncode)
+        )
+        raise _fail(
+            component,
+            path,
+            f"has a library {library} that crashes the process loading it ({name}); "
+            "is it truncated or built for another machine?",
+        )
     if proc.returncode == 3:
         raise _fail(component, path, f"has a library {library} that does not load: {detail}")
     if proc.returncode == 4:
@@ -169,12 +214,19 @@ def check_fmu_file(fmu: str | Path, component: str = "?") -> None:
         sources = [f.get("name") for f in cs.findall("SourceFiles/File") if f.get("name")]
         if not sources:
             shipped = sorted({m.split("/")[1] for m in members if m.startswith("binaries/") and m.count("/") >= 2})
-            raise _fail(component, path, f"has no binary for {plat} ({library}) and no <SourceFiles> to compile; "
-                                         f"binaries for: {shipped or 'none'}")
+            raise _fail(
+                component,
+                path,
+                f"has no binary for {plat} ({library}) and no <SourceFiles> to compile; "
+                f"binaries for: {shipped or 'none'}",
+            )
         missing = [s for s in sources if str(PurePosixPath("sources", s)) not in members]
         if missing:
-            raise _fail(component, path, f"has no binary for {plat} and its <SourceFiles> lists files that are not "
-                                         f"in sources/: {missing}")
+            raise _fail(
+                component,
+                path,
+                f"has no binary for {plat} and its <SourceFiles> lists files that are not in sources/: {missing}",
+            )
 
 
 def load_fmu_of(file: str, key: str, model: str, path: str | Path):

@@ -20,7 +20,7 @@ import pickle
 import signal
 import struct
 import time
-from typing import Mapping
+from collections.abc import Mapping
 
 from ..errors import ComponentError
 from .protocol import Component
@@ -28,10 +28,15 @@ from .protocol import Component
 START_TIMEOUT_S = 120.0  # starting the child process and loading the FMU
 TERMINATE_WAIT_S = 5.0
 PENDING_STEP_WAIT_S = 1.0  # terminate: how long a step still running (after an interrupt) may take
-_CALLS = {ord("N"): "initialisation (fmi2Instantiate/fmi2SetupExperiment/fmi2EnterInitializationMode)",
-          ord("X"): "fmi2ExitInitializationMode",
-          ord("S"): "fmi2SetReal (set_inputs)", ord("G"): "fmi2GetReal (get_outputs)", ord("D"): "fmi2DoStep",
-          ord("T"): "fmi2Terminate/fmi2FreeInstance", ord("L"): "loading the FMU"}
+_CALLS = {
+    ord("N"): "initialisation (fmi2Instantiate/fmi2SetupExperiment/fmi2EnterInitializationMode)",
+    ord("X"): "fmi2ExitInitializationMode",
+    ord("S"): "fmi2SetReal (set_inputs)",
+    ord("G"): "fmi2GetReal (get_outputs)",
+    ord("D"): "fmi2DoStep",
+    ord("T"): "fmi2Terminate/fmi2FreeInstance",
+    ord("L"): "loading the FMU",
+}
 
 
 def _die_with_parent() -> None:
@@ -57,8 +62,13 @@ def _serve(conn, spec: dict, op) -> None:
 
     op.value = ord("L")
     try:
-        comp = FmuComponent(spec["name"], spec["fmu"], spec["parameters"], instance_name=spec["instance_name"],
-                            logging_on=spec["logging_on"])
+        comp = FmuComponent(
+            spec["name"],
+            spec["fmu"],
+            spec["parameters"],
+            instance_name=spec["instance_name"],
+            logging_on=spec["logging_on"],
+        )
         if spec["start"]:
             comp.set_start_values(spec["start"])
     except Exception as exc:
@@ -75,7 +85,7 @@ def _serve(conn, spec: dict, op) -> None:
         while msg[pos] == ord("S"):  # inputs first: length, pickled {name: value}
             op.value = ord("S")
             n = struct.unpack_from("<I", msg, pos + 1)[0]
-            values = pickle.loads(msg[pos + 5:pos + 5 + n])
+            values = pickle.loads(msg[pos + 5 : pos + 5 + n])
             pos += 5 + n
             if error is None:
                 try:
@@ -105,7 +115,7 @@ def _serve(conn, spec: dict, op) -> None:
                 conn.send_bytes(b"K")
                 break
             else:
-                reply = b"E" + f"unknown request {msg[pos:pos + 1]!r}".encode()
+                reply = b"E" + f"unknown request {msg[pos : pos + 1]!r}".encode()
         except Exception as exc:  # the FMU's own error (a status, a bad value): reported, the child lives on
             text = _strip(str(exc), spec["name"]) if isinstance(exc, ComponentError) else f"{type(exc).__name__}: {exc}"
             reply = b"E" + text.encode()
@@ -135,9 +145,14 @@ class IsolatedFmu(Component):
         super().__init__(inner.name)
         self.description, self.info = inner.description, inner.info
         self.step_timeout_s = step_timeout_s
-        self._spec = {"name": inner.name, "fmu": str(inner.info.path), "parameters": inner.parameters,
-                      "start": inner.start_values, "instance_name": inner.instance_name,
-                      "logging_on": inner.logging_on}
+        self._spec = {
+            "name": inner.name,
+            "fmu": str(inner.info.path),
+            "parameters": inner.parameters,
+            "start": inner.start_values,
+            "instance_name": inner.instance_name,
+            "logging_on": inner.logging_on,
+        }
         self._inputs_declared = set(self.description.input_names)
         self._out_names = self.description.output_names
         self._proc = self._conn = None
@@ -152,8 +167,9 @@ class IsolatedFmu(Component):
         ctx = multiprocessing.get_context("spawn")
         parent, child = ctx.Pipe(duplex=True)
         self._op = ctx.RawValue("i", 0)
-        self._proc = ctx.Process(target=_serve, args=(child, self._spec, self._op), name=f"fmu-{self.name}",
-                                 daemon=True)
+        self._proc = ctx.Process(
+            target=_serve, args=(child, self._spec, self._op), name=f"fmu-{self.name}", daemon=True
+        )
         self._proc.start()
         child.close()
         self._conn = parent
@@ -162,8 +178,9 @@ class IsolatedFmu(Component):
     def _fail(self, code: int, what: str) -> None:
         self._kill()
         call = _CALLS.get(code, "an FMI call")
-        raise ComponentError(self.name, self._time, f"{call}: {what} (isolate = true: the run stopped here, "
-                                                    f"its record is kept)")
+        raise ComponentError(
+            self.name, self._time, f"{call}: {what} (isolate = true: the run stopped here, its record is kept)"
+        )
 
     def _receive(self, code: int, timeout: float | None) -> bytes:
         conn = self._conn
@@ -245,8 +262,11 @@ class IsolatedFmu(Component):
         """Checked here, sent with the next request (get_outputs, do_step)."""
         unknown = [k for k in values if k not in self._inputs_declared]
         if unknown:
-            raise ComponentError(self.name, self._time, f"set_inputs: '{unknown[0]}' is not an input; inputs: "
-                                                        f"{', '.join(self.description.input_names)}")
+            raise ComponentError(
+                self.name,
+                self._time,
+                f"set_inputs: '{unknown[0]}' is not an input; inputs: {', '.join(self.description.input_names)}",
+            )
         data = pickle.dumps(dict(values), protocol=5)
         self._inputs.append(b"S" + struct.pack("<I", len(data)) + data)
 

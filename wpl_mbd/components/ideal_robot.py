@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 from .protocol import Component, ComponentDescription, Port
 
@@ -14,7 +14,9 @@ DESCRIPTION = ComponentDescription(
     + tuple(Port(f"ref_vel_{a}_m_per_s", "m/s", f"reference velocity {a}", start=0.0) for a in AXES),
     outputs=tuple(Port(f"pos_{a}_m", "m", f"hand position {a}") for a in AXES)
     + tuple(Port(f"vel_{a}_m_per_s", "m/s", f"hand velocity {a}") for a in AXES),
-    feedthrough=frozenset((f"ref_{q}_{a}_{u}", f"{q}_{a}_{u}") for a in AXES for q, u in (("pos", "m"), ("vel", "m_per_s"))),
+    feedthrough=frozenset(
+        (f"ref_{q}_{a}_{u}", f"{q}_{a}_{u}") for a in AXES for q, u in (("pos", "m"), ("vel", "m_per_s"))
+    ),
     description="X = X_r, dX = dX_r (Eq. 3 with e = 0)",
 )
 

@@ -26,12 +26,15 @@ from numba import njit
 def _compiled(**options):
     """``numba.njit`` with its on-disk cache (``NUMBA_CACHE_DIR``, else beside this file, else
     ``~/.cache/numba``); without the cache where none of them is writable (compiled per process)."""
+
     def decorate(function):
         try:
             return njit(cache=True, **options)(function)
         except RuntimeError:  # "cannot cache function ...: no locator available"
             return njit(**options)(function)
+
     return decorate
+
 
 #: status codes of :func:`impedance_torque`
 OK, SATURATED, NOT_FINITE, NOT_POSITIVE_DEFINITE = 0, 1, 2, 3
@@ -121,7 +124,7 @@ def impedance_torque(q, dq, jac, pose, mass, djac, cg, held, pose_gain, gains, l
             for s in range(3):
                 v += a[r, 3 + s] * rvec[3 + s]
         for i in range(7):
-            v -= (djac[r, i] * dq[i] + jac[r, i] * x[i])
+            v -= djac[r, i] * dq[i] + jac[r, i] * x[i]
         rhs[r, 0] = v
     lower_a, ok = _cholesky(a, 6)
     if not ok:

@@ -71,8 +71,9 @@ class HandProgressPlanner:
     at the next step, with a path point where the reference is, which does not move.
     """
 
-    def __init__(self, spacing_m: float, step_s: float, position: np.ndarray, direction: np.ndarray,
-                 tolerance_m: float = 1e-4) -> None:
+    def __init__(
+        self, spacing_m: float, step_s: float, position: np.ndarray, direction: np.ndarray, tolerance_m: float = 1e-4
+    ) -> None:
         direction = np.asarray(direction, dtype=float)
         norm = float(np.sqrt(direction @ direction))
         if not norm > 0:

@@ -26,8 +26,8 @@ rejects algebraic loops. Signal names carry units (``pos_x_m``, ``force_y_N``).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 #: Units a port may carry (SI; "1" is dimensionless).
 UNITS = ("m", "m/s", "m/s2", "N", "N/m", "N.s/m", "kg", "rad", "rad/s", "N.m", "s", "Hz", "1")
@@ -44,7 +44,9 @@ class Port:
     name: str
     unit: str
     description: str = ""
-    start: float | int | bool | str | None = None  # inputs: None means required (must be connected); parameters: the default
+    start: float | int | bool | str | None = (
+        None  # inputs: None means required (must be connected); parameters: the default
+    )
     min: float | None = None  # the declared range (parameters: checked when a system is built)
     max: float | None = None
     type: str = "Real"  # one of TYPES
@@ -113,7 +115,7 @@ class Component(ABC):
         are the inputs at t0. Default: ``initialize(t0)``."""
         self.initialize(t0)
 
-    def exit_initialization(self) -> None:
+    def exit_initialization(self) -> None:  # noqa: B027 - an optional hook, a no-op by default
         """Leave initialisation mode (after the inputs at t0 are set). Default: nothing."""
 
     @abstractmethod
@@ -128,7 +130,7 @@ class Component(ABC):
     def do_step(self, t: float, h: float) -> None:
         """Advance the state from ``t`` to ``t + h`` using the inputs set at ``t``."""
 
-    def terminate(self) -> None:
+    def terminate(self) -> None:  # noqa: B027 - an optional hook, a no-op by default
         """Release resources; the instance is not used afterwards."""
 
     def terminate_requested(self) -> bool:

@@ -17,8 +17,8 @@ Pure configuration: numpy only, no DART (the DART side is in ``dart_sawyer``).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -77,8 +77,9 @@ def _table() -> dict[str, Spec]:
         t[f"payload_com_{a}_m"] = Spec("m", -0.5, 0.5, f"payload centre of mass {a}, right_hand frame (z: tool axis)")
     for k in INERTIA_KEYS:
         low = 0.0 if k[0] == k[1] else -1.0
-        t[f"payload_inertia_{k}_kg_m2"] = Spec("kg.m2", low, 1.0, f"payload inertia {k} about its centre of mass, "
-                                               "right_hand axes")
+        t[f"payload_inertia_{k}_kg_m2"] = Spec(
+            "kg.m2", low, 1.0, f"payload inertia {k} about its centre of mass, right_hand axes"
+        )
     for j in JOINTS:
         t[f"friction_coulomb_{j}_N_m"] = Spec("N.m", 0.0, 40.0, f"Coulomb friction of {j} (smooth: tanh(dq / v_eps))")
     for j in JOINTS:
@@ -115,8 +116,7 @@ def _real() -> dict[str, float]:
     mass, com, inertia = _REAL_PAYLOAD
     v["payload_mass_kg"] = mass
     v.update({f"payload_com_{a}_m": float(c) for a, c in zip(AXES, com)})
-    v.update({f"payload_inertia_{k}_kg_m2": float(inertia[AXES.index(k[0]), AXES.index(k[1])])
-              for k in INERTIA_KEYS})
+    v.update({f"payload_inertia_{k}_kg_m2": float(inertia[AXES.index(k[0]), AXES.index(k[1])]) for k in INERTIA_KEYS})
     coulomb = (1.0, 1.0, 0.5, 0.5, 0.15, 0.15, 0.15)  # assumed, ~1.2-1.7 % of the effort limits
     viscous = (0.5, 0.5, 0.25, 0.25, 0.05, 0.05, 0.05)  # assumed
     noise = (0.1, 0.1, 0.05, 0.05, 0.02, 0.02, 0.02)  # assumed, 0.1-0.2 % of the effort limits
@@ -158,8 +158,12 @@ class Plant:
     @property
     def dynamics_differ(self) -> bool:
         """True when the plant's masses or inertias differ from the law's model."""
-        return bool(self.payload_mass_kg > 0 or np.any(self.payload_inertia_kg_m2 != 0)
-                    or np.any(self.mass_scale != 1.0) or np.any(self.inertia_scale != 1.0))
+        return bool(
+            self.payload_mass_kg > 0
+            or np.any(self.payload_inertia_kg_m2 != 0)
+            or np.any(self.mass_scale != 1.0)
+            or np.any(self.inertia_scale != 1.0)
+        )
 
     @property
     def has_friction(self) -> bool:
@@ -203,9 +207,12 @@ def resolve(given: Mapping[str, object], where: str) -> tuple[str, dict, Plant]:
     eig = np.linalg.eigvalsh(inertia)
     d = np.diag(inertia)
     if eig.min() < -1e-12 or any(d[i] > d[(i + 1) % 3] + d[(i + 2) % 3] + 1e-12 for i in range(3)):
-        raise ConfigError(where, "payload_inertia_*_kg_m2", inertia.round(9).tolist(),
-                          "must be a physical inertia (positive semi-definite, each diagonal entry <= the sum "
-                          "of the other two)")
+        raise ConfigError(
+            where,
+            "payload_inertia_*_kg_m2",
+            inertia.round(9).tolist(),
+            "must be a physical inertia (positive semi-definite, each diagonal entry <= the sum of the other two)",
+        )
     plant = Plant(
         payload_mass_kg=values["payload_mass_kg"],
         payload_com_m=np.array([values[f"payload_com_{a}_m"] for a in AXES]),

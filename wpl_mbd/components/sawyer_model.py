@@ -130,8 +130,9 @@ class SawyerModel:
         seed[0] = (seed[0] + np.pi) % (2 * np.pi) - np.pi
         return np.clip(seed, self.q_lower, self.q_upper)
 
-    def solve_ik(self, target_m, q_seed=None, q_posture=None, margin_rad: float = 0.0,
-                 tol: float = 1e-9, max_iter: int = 400) -> np.ndarray:
+    def solve_ik(
+        self, target_m, q_seed=None, q_posture=None, margin_rad: float = 0.0, tol: float = 1e-9, max_iter: int = 400
+    ) -> np.ndarray:
         """Joints that put the hand at ``target_m`` (base frame) pointing down (tool z = -z).
 
         Least squares (pseudo-inverse) on a 5-D task (position; tilt of the tool axis, i.e.
@@ -157,8 +158,9 @@ class SawyerModel:
             q = np.clip(q + step, lo, hi)
         if err @ err < tol**2:
             return q
-        raise IKError(f"no IK solution for hand at {target.tolist()} m pointing down "
-                      f"(residual {np.sqrt(err @ err):.3g})")
+        raise IKError(
+            f"no IK solution for hand at {target.tolist()} m pointing down (residual {np.sqrt(err @ err):.3g})"
+        )
 
 
 def tilt_error(rotation: np.ndarray) -> np.ndarray:
@@ -183,8 +185,9 @@ def apply_plant_dynamics(skel: dart.dynamics.Skeleton, plant) -> None:
     for i, (m_scale, i_scale) in enumerate(zip(plant.mass_scale, plant.inertia_scale)):
         body = skel.getBodyNode(f"right_l{i}")
         inertia = body.getInertia()
-        body.setInertia(dart.dynamics.Inertia(inertia.getMass() * m_scale, inertia.getLocalCOM(),
-                                              inertia.getMoment() * i_scale))
+        body.setInertia(
+            dart.dynamics.Inertia(inertia.getMass() * m_scale, inertia.getLocalCOM(), inertia.getMoment() * i_scale)
+        )
     if plant.payload_mass_kg > 0 or np.any(plant.payload_inertia_kg_m2 != 0):
         hand = skel.getBodyNode(HAND)
         payload = dart.dynamics.Inertia(plant.payload_mass_kg, plant.payload_com_m, plant.payload_inertia_kg_m2)

@@ -8,7 +8,7 @@ ranges (``fmus/spring_human/model.toml``), so a system file can swap ``kind = "p
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -36,9 +36,18 @@ DESCRIPTION = ComponentDescription(
     kind="spring_human",
     inputs=tuple(Port(f"pos_{a}_m", "m", f"robot hand position {a}") for a in AXES),
     outputs=tuple(Port(f"force_{a}_N", "N", f"force the human applies, {a}") for a in AXES),
-    parameters=(Port("stiffness_N_per_m", "N/m", "K_h, equivalent stiffness of the human arm (Eq. 4)", 10.0, min=0.0),
-                Port("target_mode", "", "0 = same_x: X_h at the robot's x (clamped); 1 = nearest point of the path",
-                     0, min=0, max=1, type="Integer"))
+    parameters=(
+        Port("stiffness_N_per_m", "N/m", "K_h, equivalent stiffness of the human arm (Eq. 4)", 10.0, min=0.0),
+        Port(
+            "target_mode",
+            "",
+            "0 = same_x: X_h at the robot's x (clamped); 1 = nearest point of the path",
+            0,
+            min=0,
+            max=1,
+            type="Integer",
+        ),
+    )
     + PATH_PARAMETERS,
     feedthrough=frozenset((f"pos_{a}_m", f"force_{b}_N") for a in AXES for b in AXES),
     description="F_h = K_h (X_h - X), X_h on the desired path (Eq. 4)",
@@ -58,7 +67,9 @@ class SpringHuman(Component):
 
     description = DESCRIPTION
     #: old spelling -> what to write instead (said by the system builder)
-    renamed_parameters = {"target": 'target_mode (0 = same_x, 1 = nearest), as in the spring_human FMU; was "same_x"/"nearest"'}
+    renamed_parameters = {
+        "target": 'target_mode (0 = same_x, 1 = nearest), as in the spring_human FMU; was "same_x"/"nearest"'
+    }
 
     def __init__(self, name: str = "human", **parameters) -> None:
         super().__init__(name)
@@ -67,7 +78,9 @@ class SpringHuman(Component):
         for key, value in parameters.items():
             if key not in declared:
                 allowed = self.renamed_parameters.get(key, f"unknown parameter; parameters: {list(declared)}")
-                raise ConfigError(where, key, value, ("renamed to " + allowed) if key in self.renamed_parameters else allowed)
+                raise ConfigError(
+                    where, key, value, ("renamed to " + allowed) if key in self.renamed_parameters else allowed
+                )
         p = {**declared, **parameters}
         mode = _mode(p["target_mode"], where)
         if not p["stiffness_N_per_m"] >= 0:
@@ -78,15 +91,27 @@ class SpringHuman(Component):
         self._pos = [0.0, 0.0, 0.0]
 
     @classmethod
-    def on_path(cls, path: SinusoidPath, stiffness_N_per_m: float, target: str = "same_x",
-                name: str = "human") -> "SpringHuman":
+    def on_path(
+        cls, path: SinusoidPath, stiffness_N_per_m: float, target: str = "same_x", name: str = "human"
+    ) -> SpringHuman:
         """The spring human of a scenario: its path, K_h and ``target`` ("same_x" or "nearest")."""
         if target not in TARGETS:
             raise ConfigError("<spring human>", "human.target", target, f"must be one of {TARGETS}")
-        values = (path.amplitude_m, path.omega_rad_per_m, path.phase_rad, path.offset_m, path.x_start_m,
-                  path.x_end_m, path.plane_z_m)
-        return cls(name, stiffness_N_per_m=stiffness_N_per_m, target_mode=TARGETS.index(target),
-                   **{port.name: v for port, v in zip(PATH_PARAMETERS, values)})
+        values = (
+            path.amplitude_m,
+            path.omega_rad_per_m,
+            path.phase_rad,
+            path.offset_m,
+            path.x_start_m,
+            path.x_end_m,
+            path.plane_z_m,
+        )
+        return cls(
+            name,
+            stiffness_N_per_m=stiffness_N_per_m,
+            target_mode=TARGETS.index(target),
+            **{port.name: v for port, v in zip(PATH_PARAMETERS, values)},
+        )
 
     def target(self) -> tuple[float, float, float]:
         """X_h, the desired-path point for the current hand position (target_mode)."""

@@ -8,7 +8,7 @@ is ``nearest_point``, the FMU's exact procedure, so the twin matches the FMU to 
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -29,11 +29,16 @@ DEFAULTS: dict[str, float] = {
 }
 TARGET_MODES = {"same_x": 0, "nearest": 1}
 
+
 def _params(params: Mapping[str, object]) -> dict:
     unknown = sorted(set(params) - set(DEFAULTS))
     if unknown:
-        raise ConfigError("spring_force params", unknown[0], params[unknown[0]],
-                          f"not a spring_human parameter; allowed: {', '.join(DEFAULTS)}")
+        raise ConfigError(
+            "spring_force params",
+            unknown[0],
+            params[unknown[0]],
+            f"not a spring_human parameter; allowed: {', '.join(DEFAULTS)}",
+        )
     p = {**DEFAULTS, **params}
     mode = p["target_mode"]
     p["target_mode"] = TARGET_MODES.get(mode, mode) if isinstance(mode, str) else mode
@@ -43,8 +48,15 @@ def _params(params: Mapping[str, object]) -> dict:
 
 
 def _path(p: dict) -> SinusoidPath:
-    return SinusoidPath(p["path_amplitude_m"], p["path_omega_rad_per_m"], p["path_phase_rad"], p["path_offset_m"],
-                        p["path_x_start_m"], p["path_x_end_m"], p["plane_z_m"])
+    return SinusoidPath(
+        p["path_amplitude_m"],
+        p["path_omega_rad_per_m"],
+        p["path_phase_rad"],
+        p["path_offset_m"],
+        p["path_x_start_m"],
+        p["path_x_end_m"],
+        p["plane_z_m"],
+    )
 
 
 def target_point(pos_xyz, params: Mapping[str, object] | None = None) -> np.ndarray:

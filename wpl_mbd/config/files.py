@@ -13,8 +13,10 @@ from ..errors import ConfigError
 from .loading import read_toml, toml_type
 
 TABLES = {"scenario": "[scenario]", "system": "[system]"}
-WHAT = {"scenario": "a scenario file ([scenario], [path], [waypoints], ...)",
-        "system": "a system file ([system], [components.*], [[connections]])"}
+WHAT = {
+    "scenario": "a scenario file ([scenario], [path], [waypoints], ...)",
+    "system": "a system file ([system], [components.*], [[connections]])",
+}
 
 
 def kind_of(data: dict) -> str | None:

@@ -65,8 +65,13 @@ def read_text(path: Path, what: str = "file") -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
-        raise ConfigError(str(path), "<file>", None, f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line} "
-                          f"(offset {exc.start}); save the {what} as UTF-8") from None
+        raise ConfigError(
+            str(path),
+            "<file>",
+            None,
+            f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line} "
+            f"(offset {exc.start}); save the {what} as UTF-8",
+        ) from None
 
 
 def read_toml(path: Path, what: str = "TOML file") -> dict:

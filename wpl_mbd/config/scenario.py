@@ -6,10 +6,9 @@ Values are typed as written (``config.loading``): no string or boolean becomes a
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Literal
-
-import math
 
 from pydantic import Field, field_validator, model_validator
 
@@ -23,7 +22,9 @@ from .values import check_name, ordered_interval
 #: A position in the task frame (m): the workspace bound keeps every derived length finite.
 WORKSPACE_M = 1000.0
 Position = Annotated[float, Field(ge=-WORKSPACE_M, le=WORKSPACE_M)]
-Vec3 = Annotated[tuple[Annotated[Float, Field(ge=-WORKSPACE_M, le=WORKSPACE_M)], ...], Array, Field(min_length=3, max_length=3)]
+Vec3 = Annotated[
+    tuple[Annotated[Float, Field(ge=-WORKSPACE_M, le=WORKSPACE_M)], ...], Array, Field(min_length=3, max_length=3)
+]
 
 
 class ScenarioMeta(Strict):
@@ -57,8 +58,15 @@ class PathCfg(Strict):
         return self
 
     def geometry(self) -> SinusoidPath:
-        return SinusoidPath(self.amplitude_m, self.omega_rad_per_m, self.phase_rad, self.offset_m,
-                            self.x_start_m, self.x_end_m, self.plane_z_m)
+        return SinusoidPath(
+            self.amplitude_m,
+            self.omega_rad_per_m,
+            self.phase_rad,
+            self.offset_m,
+            self.x_start_m,
+            self.x_end_m,
+            self.plane_z_m,
+        )
 
 
 class WaypointsCfg(Strict):
@@ -193,19 +201,25 @@ class Scenario(Strict):
         w, p = self.waypoints, self.planner
         points = math.floor(w.length_m / p.path_point_spacing_m * (1 + 1e-9)) + 1
         if points < w.count:
-            raise ValueError(f"planner.path_point_spacing_m = {p.path_point_spacing_m:g} m gives {points} path points "
-                             f"over the {w.length_m:.6g} m of W_0, fewer than waypoints.count = {w.count}; at most "
-                             f"{w.length_m / (w.count - 1):.6g} m")
+            raise ValueError(
+                f"planner.path_point_spacing_m = {p.path_point_spacing_m:g} m gives {points} path points "
+                f"over the {w.length_m:.6g} m of W_0, fewer than waypoints.count = {w.count}; at most "
+                f"{w.length_m / (w.count - 1):.6g} m"
+            )
         wavelength = 2 * math.pi / self.path.omega_rad_per_m
         if wavelength < 2 * w.length_m / (w.count - 1):
-            raise ValueError(f"path.omega_rad_per_m = {self.path.omega_rad_per_m:g}: the path's wavelength 2 pi / omega = "
-                             f"{wavelength:.6g} m is shorter than two waypoint spacings ({2 * w.length_m / (w.count - 1):.6g}"
-                             f" m): {w.count} waypoints cannot follow it")
+            raise ValueError(
+                f"path.omega_rad_per_m = {self.path.omega_rad_per_m:g}: the path's wavelength 2 pi / omega = "
+                f"{wavelength:.6g} m is shorter than two waypoint spacings ({2 * w.length_m / (w.count - 1):.6g}"
+                f" m): {w.count} waypoints cannot follow it"
+            )
         travel = p.speed_m_per_s * self.simulation.step_s
         if travel > p.path_point_spacing_m * (1 + 1e-9):
-            raise ValueError(f"one step of simulation.step_s = {self.simulation.step_s:g} s at planner.speed_m_per_s = "
-                             f"{p.speed_m_per_s:g} m/s moves {travel:.6g} m, more than planner.path_point_spacing_m = "
-                             f"{p.path_point_spacing_m:g} m (path points would be a step apart, not the spacing)")
+            raise ValueError(
+                f"one step of simulation.step_s = {self.simulation.step_s:g} s at planner.speed_m_per_s = "
+                f"{p.speed_m_per_s:g} m/s moves {travel:.6g} m, more than planner.path_point_spacing_m = "
+                f"{p.path_point_spacing_m:g} m (path points would be a step apart, not the spacing)"
+            )
         return self
 
     def learning_params(self) -> LearningParams:
@@ -214,8 +228,9 @@ class Scenario(Strict):
             threshold_N=self.learning.threshold_N,
             replan_radius_m=self.learning.replan_radius_m,
             max_replans_per_segment=self.learning.max_replans_per_segment,
-            adam=AdamParams(a.alpha_m, a.beta1, a.beta2, a.epsilon, a.epsilon_placement, a.moments, a.carry,
-                            a.reset_each_iteration),
+            adam=AdamParams(
+                a.alpha_m, a.beta1, a.beta2, a.epsilon, a.epsilon_placement, a.moments, a.carry, a.reset_each_iteration
+            ),
             ilc_learning_rate_m_per_N=self.ilc.learning_rate_m_per_N,
             ilc_force_sample=self.ilc.force_sample,
             spatial_ilc_learning_rate_m_per_N=self.spatial_ilc.learning_rate_m_per_N,
@@ -249,7 +264,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     path = resolve_scenario(name_or_path)
     if not path.exists():
         known = sorted(f.stem for f in models_dir().glob("*.toml")) if models_dir().is_dir() else []
-        raise ConfigError(str(path), "<file>", str(name_or_path), f"no such scenario file; scenarios in models/: {known}")
+        raise ConfigError(
+            str(path), "<file>", str(name_or_path), f"no such scenario file; scenarios in models/: {known}"
+        )
     return validate(Scenario, read_kind(path, "scenario"), str(path))
 
 

@@ -22,8 +22,8 @@ component communicates at the base step.
 
 from __future__ import annotations
 
-from pathlib import Path
 import string
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, ConfigDict, Field, field_validator, model_validator
@@ -105,7 +105,9 @@ class ConnectionCfg(Strict):
         try:
             fields = [f for _, f, spec, conv in string.Formatter().parse(value) if f is not None or spec or conv]
         except ValueError as exc:  # a stray { or }
-            raise ValueError(f"'{value}': {exc}; the only placeholder is {{axis}} (write {{{{ }}}} for a brace)") from None
+            raise ValueError(
+                f"'{value}': {exc}; the only placeholder is {{axis}} (write {{{{ }}}} for a brace)"
+            ) from None
         bad = [f for f in fields if f != "axis"]
         if bad:
             raise ValueError(f"'{value}': unknown placeholder {{{bad[0]}}}; the only placeholder is {{axis}}")
@@ -139,8 +141,10 @@ class SystemFile(Strict):
     def _one_controller(cls, value: dict) -> dict:
         controllers = [n for n, c in value.items() if c.kind == "python" and c.model == "controller"]
         if controllers and controllers != ["controller"]:
-            raise ValueError("a system has at most one component with kind = 'python', model = 'controller', "
-                             f"named 'controller'; found {controllers}")
+            raise ValueError(
+                "a system has at most one component with kind = 'python', model = 'controller', "
+                f"named 'controller'; found {controllers}"
+            )
         return value
 
     @property
@@ -186,8 +190,12 @@ def _resolved_paths(spec: SystemFile, base: Path) -> SystemFile:
     """``spec`` with every relative ``*_path`` parameter made absolute against ``base`` (the system file's folder)."""
     components = {}
     for name, cfg in spec.components.items():
-        params = {k: str((base / v).resolve()) if k.endswith("_path") and isinstance(v, str) and v
-                  and not Path(v).is_absolute() else v for k, v in cfg.parameters.items()}
+        params = {
+            k: str((base / v).resolve())
+            if k.endswith("_path") and isinstance(v, str) and v and not Path(v).is_absolute()
+            else v
+            for k, v in cfg.parameters.items()
+        }
         components[name] = cfg.model_copy(update={"parameters": params}) if params != cfg.parameters else cfg
     return spec.model_copy(update={"components": components})
 
@@ -203,21 +211,32 @@ def load_system_file(path: str | Path) -> tuple[SystemFile, Path | None]:
             if getattr(meta, key) is None:
                 raise ConfigError(str(path), f"system.{key}", None, "required: the system has a controller")
     elif meta.stop_time_s is None:
-        raise ConfigError(str(path), "system.stop_time_s", None, "required: the system has no controller to end the run")
+        raise ConfigError(
+            str(path), "system.stop_time_s", None, "required: the system has no controller to end the run"
+        )
     for name, cfg in spec.components.items():
         if cfg.step_s is not None and step_multiple(cfg.step_s, meta.step_s) is None:
             base = meta.step_s
-            raise ConfigError(str(path), f"components.{name}.step_s", cfg.step_s,
-                              f"an integer multiple of system.step_s = {base:g} s ({base:g}, {2 * base:g}, "
-                              f"{3 * base:g}, ... s)")
+            raise ConfigError(
+                str(path),
+                f"components.{name}.step_s",
+                cfg.step_s,
+                f"an integer multiple of system.step_s = {base:g} s ({base:g}, {2 * base:g}, {3 * base:g}, ... s)",
+            )
     if meta.scenario is None:
         return spec, None
     scenario = (path.parent / meta.scenario).resolve()
     if scenario.is_dir():
-        raise ConfigError(str(path), "system.scenario", meta.scenario, f"{scenario} is a directory; expected {WHAT['scenario']}")
+        raise ConfigError(
+            str(path), "system.scenario", meta.scenario, f"{scenario} is a directory; expected {WHAT['scenario']}"
+        )
     if not scenario.is_file():
         raise ConfigError(str(path), "system.scenario", meta.scenario, f"no such scenario file ({scenario})")
     if peek_kind(scenario) == "system":
-        raise ConfigError(str(path), "system.scenario", meta.scenario, f"{scenario} is a system file (it has a [system] "
-                          f"table); expected {WHAT['scenario']}")
+        raise ConfigError(
+            str(path),
+            "system.scenario",
+            meta.scenario,
+            f"{scenario} is a system file (it has a [system] table); expected {WHAT['scenario']}",
+        )
     return spec, scenario

@@ -16,14 +16,28 @@ from .loading import toml_type
 
 KINDS = ("number", "integer", "boolean", "string")
 #: Port types (FMI 2.0 names) -> the kind of value a TOML file gives for them.
-PORT_KINDS = {"Real": "number", "Integer": "integer", "Enumeration": "integer", "Boolean": "boolean",
-              "String": "string"}
+PORT_KINDS = {
+    "Real": "number",
+    "Integer": "integer",
+    "Enumeration": "integer",
+    "Boolean": "boolean",
+    "String": "string",
+}
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+ -]*")
 
 
-def check_scalar(file: str, key: str, value: object, kind: str = "number", *, low: float | None = None,
-                 high: float | None = None, low_open: bool = False, high_open: bool = False,
-                 allow_inf_nan: bool = False) -> object:
+def check_scalar(
+    file: str,
+    key: str,
+    value: object,
+    kind: str = "number",
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+    allow_inf_nan: bool = False,
+) -> object:
     """``value`` if it is a ``kind`` value (in [low, high]); else a ConfigError naming file, key, value.
 
     A number is a TOML integer or float (not a boolean or a string); an integer is a TOML
@@ -39,9 +53,15 @@ def check_scalar(file: str, key: str, value: object, kind: str = "number", *, lo
         return value
     if kind == "boolean":
         if not isinstance(value, bool):
-            raise ConfigError(file, key, value, f"must be true or false, not {got}; strings and numbers are not converted")
+            raise ConfigError(
+                file, key, value, f"must be true or false, not {got}; strings and numbers are not converted"
+            )
         return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind == "integer" and isinstance(value, float)):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or (kind == "integer" and isinstance(value, float))
+    ):
         what = "an integer (e.g. 8)" if kind == "integer" else "a number (e.g. 0.01 or 200)"
         rest = "strings, booleans and floats" if kind == "integer" else "strings and booleans"
         raise ConfigError(file, key, value, f"must be {what}, not {got}; {rest} are not converted")
@@ -103,8 +123,10 @@ def check_value_type(file: str, key: str, value: object) -> object:
 def check_name(value: str) -> str:
     """A name that becomes a folder (``results/<name>``): no path separator, no '..', no leading '.'."""
     if not _NAME.fullmatch(value) or ".." in value:
-        raise ValueError(f"must be a plain name (letters, digits, spaces, '-', '_', '.', '+'; no path separator, "
-                         f"no '..', not starting with '.' or '-'): it names the output folder results/<name>")
+        raise ValueError(
+            "must be a plain name (letters, digits, spaces, '-', '_', '.', '+'; no path separator, "
+            "no '..', not starting with '.' or '-'): it names the output folder results/<name>"
+        )
     return value
 
 

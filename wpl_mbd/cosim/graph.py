@@ -42,7 +42,7 @@ class Connection:
         return comp, port
 
 
-_INT32 = (-2**31, 2**31 - 1)
+_INT32 = (-(2**31), 2**31 - 1)
 
 
 def _to_integer(function):
@@ -51,6 +51,7 @@ def _to_integer(function):
         if not _INT32[0] <= n <= _INT32[1]:
             raise ValueError(f"{x!r} converts to {n}, outside the FMI Integer range [{_INT32[0]}, {_INT32[1]}]")
         return n
+
     return convert
 
 
@@ -103,13 +104,16 @@ class System:
             src = sdesc.output(sp)
             if src is None:
                 kind = "an input" if sdesc.input(sp) else "not a port"
-                raise self._err(f"'{conn.src}' is {kind} of '{sc}'; a connection starts at an output: "
-                                f"{list(sdesc.output_names)}", conn)
+                raise self._err(
+                    f"'{conn.src}' is {kind} of '{sc}'; a connection starts at an output: {list(sdesc.output_names)}",
+                    conn,
+                )
             dst = ddesc.input(dp)
             if dst is None:
                 kind = "an output" if ddesc.output(dp) else "not a port"
-                raise self._err(f"'{conn.dst}' is {kind} of '{dc}'; a connection ends at an input: "
-                                f"{list(ddesc.input_names)}", conn)
+                raise self._err(
+                    f"'{conn.dst}' is {kind} of '{dc}'; a connection ends at an input: {list(ddesc.input_names)}", conn
+                )
             if src.unit and dst.unit and src.unit != dst.unit:  # "": an FMU variable without a unit
                 raise self._err(f"unit mismatch: '{conn.src}' is in {src.unit!r}, '{conn.dst}' in {dst.unit!r}", conn)
             self._check_types(conn, src, dst)
@@ -130,19 +134,25 @@ class System:
             if entry is None:
                 raise self._err(f"conversion = {conn.conversion!r}: one of {sorted(CONVERSIONS)}", conn)
             if st not in entry[0] or dt != entry[1]:
-                raise self._err(f"conversion = {conn.conversion!r} converts {'/'.join(entry[0])} to {entry[1]}; "
-                                f"{ends}", conn)
+                raise self._err(
+                    f"conversion = {conn.conversion!r} converts {'/'.join(entry[0])} to {entry[1]}; {ends}", conn
+                )
             return
         if st == dt:
             if st == "Enumeration" and src.declared_type != dst.declared_type:
-                raise self._err(f"enumeration mismatch: '{conn.src}' is of type {src.declared_type!r}, "
-                                f"'{conn.dst}' of type {dst.declared_type!r}", conn)
+                raise self._err(
+                    f"enumeration mismatch: '{conn.src}' is of type {src.declared_type!r}, "
+                    f"'{conn.dst}' of type {dst.declared_type!r}",
+                    conn,
+                )
             return
         if (st, dt) in EXACT:
             return
         if dt == "Integer" and st == "Real":
-            hint = ('a Real value would be truncated; declare how to convert it on the connection: '
-                    'conversion = "round" (or "floor", "ceil", "truncate")')
+            hint = (
+                "a Real value would be truncated; declare how to convert it on the connection: "
+                'conversion = "round" (or "floor", "ceil", "truncate")'
+            )
         elif dt == "Boolean" and st in ("Real", "Integer"):
             hint = 'declare conversion = "nonzero" on the connection to pass x != 0'
         else:
@@ -162,8 +172,10 @@ class System:
             edges.setdefault(conn.src, []).extend(outs)
         loop = _find_cycle(edges)
         if loop:
-            raise self._err("algebraic loop: " + " -> ".join(loop) + "; break it by marking one "
-                            "connection in the loop `delayed = true` in the system file")
+            raise self._err(
+                "algebraic loop: " + " -> ".join(loop) + "; break it by marking one "
+                "connection in the loop `delayed = true` in the system file"
+            )
         # component order: a component comes after every component that feeds it through
         deps = {name: set() for name in self.components}
         for conn in self.connections:
@@ -179,8 +191,10 @@ class System:
         while remaining:
             ready = [n for n, d in remaining.items() if d <= set(order)]
             if not ready:  # port graph is acyclic but components are coupled both ways
-                raise self._err("components " + ", ".join(sorted(remaining)) + " feed each other through "
-                                "different ports; mark one connection `delayed = true`")
+                raise self._err(
+                    "components " + ", ".join(sorted(remaining)) + " feed each other through "
+                    "different ports; mark one connection `delayed = true`"
+                )
             order.extend(ready)
             for n in ready:
                 del remaining[n]
@@ -199,7 +213,7 @@ def _find_cycle(edges: dict[str, list[str]]) -> list[str] | None:
         for nxt in edges.get(node, ()):
             c = colour.get(nxt, WHITE)
             if c == GREY:
-                return stack[stack.index(nxt):] + [nxt]
+                return stack[stack.index(nxt) :] + [nxt]
             if c == WHITE:
                 found = visit(nxt)
                 if found:

@@ -46,8 +46,8 @@ output.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 import math
+from collections.abc import Mapping
 from math import isfinite
 from numbers import Integral
 
@@ -61,8 +61,23 @@ from .text_recorder import TextRecorder
 class _Slot:
     """How the master exchanges with one component (fixed at construction)."""
 
-    __slots__ = ("comp", "pos", "multiple", "early", "early_names", "late", "late_names", "convert",
-                 "numeric", "array", "set_early", "set_late", "get", "index", "groups")
+    __slots__ = (
+        "comp",
+        "pos",
+        "multiple",
+        "early",
+        "early_names",
+        "late",
+        "late_names",
+        "convert",
+        "numeric",
+        "array",
+        "set_early",
+        "set_late",
+        "get",
+        "index",
+        "groups",
+    )
 
     def __init__(self, comp, pos: int, multiple: int, array: bool) -> None:
         self.comp, self.pos, self.multiple, self.array = comp, pos, multiple, array
@@ -75,8 +90,11 @@ class _Slot:
         # key of each output in what the component returns: its index (array) or its name (dict)
         self.index = {p.name: (i if array else p.name) for i, p in enumerate(outs)}
         # None when every output is numeric, else the keys of the numeric ones
-        self.numeric = None if all(p.type != "String" for p in outs) else \
-            tuple(self.index[p.name] for p in outs if p.type != "String")
+        self.numeric = (
+            None
+            if all(p.type != "String" for p in outs)
+            else tuple(self.index[p.name] for p in outs if p.type != "String")
+        )
         self.get = comp.output_values if array else comp.get_outputs
         self.set_early = self.set_late = None
         self.groups: list[_Group] = []  # multi-rate: the inputs by (source rate, delayed, early/late)
@@ -145,8 +163,9 @@ class _Values(Mapping):
 class Master:
     """``multiples``: component name -> communication step as a multiple of ``step_s`` (default 1)."""
 
-    def __init__(self, system: System, step_s: float, record_every: int = 1,
-                 multiples: Mapping[str, int] | None = None) -> None:
+    def __init__(
+        self, system: System, step_s: float, record_every: int = 1, multiples: Mapping[str, int] | None = None
+    ) -> None:
         if not step_s > 0:
             raise WplError(f"communication step = {step_s!r} s: must be > 0")
         if isinstance(record_every, bool) or not isinstance(record_every, Integral) or record_every < 1:
@@ -158,12 +177,16 @@ class Master:
             if name not in system.components:
                 raise WplError(f"multiples: unknown component '{name}'; components are {sorted(system.components)}")
             if isinstance(m, bool) or not isinstance(m, Integral) or m < 1:
-                raise WplError(f"multiples.{name} = {m!r}: the communication step of '{name}' must be an integer "
-                               f"multiple >= 1 of the base step {self.h:g} s")
+                raise WplError(
+                    f"multiples.{name} = {m!r}: the communication step of '{name}' must be an integer "
+                    f"multiple >= 1 of the base step {self.h:g} s"
+                )
         self.multiples = {c.name: int(multiples.get(c.name, 1)) for c in self.components}
         position = {c.name: i for i, c in enumerate(self.components)}
-        slots = [_Slot(c, i, self.multiples[c.name], isinstance(c, ArrayExchange) and c.array_exchange())
-                 for i, c in enumerate(self.components)]
+        slots = [
+            _Slot(c, i, self.multiples[c.name], isinstance(c, ArrayExchange) and c.array_exchange())
+            for i, c in enumerate(self.components)
+        ]
         self._all = slots
         self._slots = {s.comp.name: s for s in slots}
         self._feeds: dict[str, list[str]] = {}
@@ -260,8 +283,7 @@ class Master:
         if plan is None:
             active = [s for s in self._all if k % s.multiple == 0]
             early = [(s, [g for g in s.groups if not g.late and g.due(k, s.multiple)]) for s in active]
-            late = [(s, groups) for s in active
-                    if (groups := [g for g in s.groups if g.late and g.due(k, s.multiple)])]
+            late = [(s, groups) for s in active if (groups := [g for g in s.groups if g.late and g.due(k, s.multiple)])]
             plan = (early, late, active)
             if len(self._plans) < 10000:
                 self._plans[key] = plan
@@ -269,8 +291,12 @@ class Master:
         return plan
 
     def _zeros(self) -> list:
-        return [[("" if p.type == "String" else 0.0) for p in s.comp.description.outputs] if s.array else
-                {p.name: ("" if p.type == "String" else 0.0) for p in s.comp.description.outputs} for s in self._all]
+        return [
+            [("" if p.type == "String" else 0.0) for p in s.comp.description.outputs]
+            if s.array
+            else {p.name: ("" if p.type == "String" else 0.0) for p in s.comp.description.outputs}
+            for s in self._all
+        ]
 
     def initialize(self, t0: float = 0.0) -> None:
         """Enter initialisation mode everywhere, set the connected inputs at t0, leave it."""
@@ -312,8 +338,11 @@ class Master:
                 ref = f"{slot.comp.name}.{port}"
                 feeds = self._feeds.get(ref)
                 to = f" (it feeds {', '.join(feeds)})" if feeds else ""
-                raise ComponentError(slot.comp.name, self.t, f"output '{port}' = {value!r} is not finite{to}; "
-                                                             "the run stops before the value spreads")
+                raise ComponentError(
+                    slot.comp.name,
+                    self.t,
+                    f"output '{port}' = {value!r} is not finite{to}; the run stops before the value spreads",
+                )
 
     def _exchange(self, record: bool) -> None:
         """Set inputs and read outputs at the current communication point (and record them)."""
@@ -337,8 +366,9 @@ class Master:
                     comp.set_inputs(values)
             out = slot.get()
             numeric = slot.numeric
-            if not isfinite(sum(out) if slot.array else sum(out.values()) if numeric is None
-                            else sum([out[n] for n in numeric])):
+            if not isfinite(
+                sum(out) if slot.array else sum(out.values()) if numeric is None else sum([out[n] for n in numeric])
+            ):
                 self._not_finite(slot, out)
             current[slot.pos] = out
         for slot in late:
@@ -379,8 +409,9 @@ class Master:
                     comp.set_inputs(values)
             out = slot.get()
             numeric = slot.numeric
-            if not isfinite(sum(out) if slot.array else sum(out.values()) if numeric is None
-                            else sum([out[n] for n in numeric])):
+            if not isfinite(
+                sum(out) if slot.array else sum(out.values()) if numeric is None else sum([out[n] for n in numeric])
+            ):
                 self._not_finite(slot, out)
             current[slot.pos] = out
         for slot, groups in late_plan:

@@ -69,7 +69,7 @@ class Recorder:
         return column in self._index
 
     @classmethod
-    def from_array(cls, columns: list[str], array: np.ndarray) -> "Recorder":
+    def from_array(cls, columns: list[str], array: np.ndarray) -> Recorder:
         """A read-only recorder of rows read back from a file (``columns`` starts with "time_s")."""
         if not columns or columns[0] != "time_s":
             raise ValueError(f"the first column must be 'time_s', not {columns[:1]}")

@@ -125,19 +125,24 @@ def _check_fmu_only(built) -> None:
 
     for name, cfg in built.spec.components.items():
         if cfg.kind != "fmu" or not isinstance(built.system.components.get(name), FmuComponent):
-            raise ConfigError(str(built.file), f"components.{name}.kind", cfg.kind,
-                              "SSP export needs an FMU-only system")
+            raise ConfigError(
+                str(built.file), f"components.{name}.kind", cfg.kind, "SSP export needs an FMU-only system"
+            )
 
 
 def _check_single_rate(built) -> None:
     """SSP 1.0 has no per-component communication step: refuse a multi-rate system."""
     for name, cfg in built.spec.components.items():
         if cfg.step_s is not None and built.spec.multiples()[name] != 1:
-            raise ConfigError(str(built.file), f"components.{name}.step_s", cfg.step_s,
-                              f"SSP 1.0 cannot express a component's own communication step (ssd:Component and "
-                              f"ssd:DefaultExperiment have none; fmpy.ssp.simulate_ssp steps every FMU with one "
-                              f"step_size): export a single-rate system (leave step_s out or set it to "
-                              f"system.step_s = {built.spec.system.step_s:g} s)")
+            raise ConfigError(
+                str(built.file),
+                f"components.{name}.step_s",
+                cfg.step_s,
+                f"SSP 1.0 cannot express a component's own communication step (ssd:Component and "
+                f"ssd:DefaultExperiment have none; fmpy.ssp.simulate_ssp steps every FMU with one "
+                f"step_size): export a single-rate system (leave step_s out or set it to "
+                f"system.step_s = {built.spec.system.step_s:g} s)",
+            )
 
 
 def feedthrough_outputs(built) -> list[str]:
@@ -150,8 +155,7 @@ def feedthrough_outputs(built) -> list[str]:
     out = []
     for name, comp in system.components.items():
         desc = comp.description
-        out += [f"{name}.{o}" for o in desc.output_names
-                if any(desc.feeds_through(i, o) for i in fed.get(name, ()))]
+        out += [f"{name}.{o}" for o in desc.output_names if any(desc.feeds_through(i, o) for i in fed.get(name, ()))]
     return out
 
 
@@ -227,8 +231,13 @@ def _build_ssd(built, all_inputs: bool):
     idents = element_names(built)
     system_ident = ssp_identifier(spec.system.name)
 
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap={**NS, "oms": OMS_NS, "wpl": WPL_NS},
-                         version="1.0", name=system_ident, generationTool=f"wpl-mbd {__version__}")
+    root = etree.Element(
+        _q("ssd", "SystemStructureDescription"),
+        nsmap={**NS, "oms": OMS_NS, "wpl": WPL_NS},
+        version="1.0",
+        name=system_ident,
+        generationTool=f"wpl-mbd {__version__}",
+    )
     root.set("description", _renamed(spec.system.name, system_ident, spec.system.description))
     sys_el = etree.SubElement(root, _q("ssd", "System"), name=system_ident)
     elements = etree.SubElement(sys_el, _q("ssd", "Elements"))
@@ -242,18 +251,26 @@ def _build_ssd(built, all_inputs: bool):
             return None  # no SI definition in the FMU: leave the unit to the FMU (the SSD default)
         known = units.get(name)
         if known is not None and _base_key(known) != _base_key(definition):
-            raise ConfigError(file, f"components.{comp_name}.model", spec.components[comp_name].model,
-                              f"unit '{name}' is defined differently from another FMU of the system; "
-                              "the SSD has one definition per unit name")
+            raise ConfigError(
+                file,
+                f"components.{comp_name}.model",
+                spec.components[comp_name].model,
+                f"unit '{name}' is defined differently from another FMU of the system; "
+                "the SSD has one definition per unit name",
+            )
         units.setdefault(name, definition)
         return name
 
     def use_enum(var, comp_name: str) -> str:
         known = enums.get(var.declared_type)
         if known is not None and known != var.items:
-            raise ConfigError(file, f"components.{comp_name}.model", spec.components[comp_name].model,
-                              f"enumeration '{var.declared_type}' has other items than in another FMU of the "
-                              "system; the SSD has one definition per enumeration name")
+            raise ConfigError(
+                file,
+                f"components.{comp_name}.model",
+                spec.components[comp_name].model,
+                f"enumeration '{var.declared_type}' has other items than in another FMU of the "
+                "system; the SSD has one definition per enumeration name",
+            )
         enums.setdefault(var.declared_type, var.items)
         return var.declared_type
 
@@ -263,8 +280,14 @@ def _build_ssd(built, all_inputs: bool):
         md = comp.info.model_description
         defs = {u.name: u for u in md.unitDefinitions}
         mvars = {v.name: v for v in md.modelVariables}
-        el = etree.SubElement(elements, _q("ssd", "Component"), name=ident, type=FMU_MIME,
-                              source=f"resources/{ident}.fmu", implementation="CoSimulation")
+        el = etree.SubElement(
+            elements,
+            _q("ssd", "Component"),
+            name=ident,
+            type=FMU_MIME,
+            source=f"resources/{ident}.fmu",
+            implementation="CoSimulation",
+        )
         text = _renamed(name, ident, md.description or "")
         if text:
             el.set("description", text)
@@ -290,14 +313,17 @@ def _build_ssd(built, all_inputs: bool):
         values = {**comp.parameters, **getattr(comp, "start_values", {})}
         if values:
             bindings = etree.SubElement(el, _q("ssd", "ParameterBindings"))
-            binding = etree.SubElement(bindings, _q("ssd", "ParameterBinding"),
-                                       description=f"parameter and start values set by {Path(file).name}")
+            binding = etree.SubElement(
+                bindings,
+                _q("ssd", "ParameterBinding"),
+                description=f"parameter and start values set by {Path(file).name}",
+            )
             holder = etree.SubElement(binding, _q("ssd", "ParameterValues"))
             pset = etree.SubElement(holder, _q("ssv", "ParameterSet"), version="1.0", name=ident)
             params = etree.SubElement(pset, _q("ssv", "Parameters"))
             pset_units: dict[str, object] = {}
 
-            def unit_of(var, _name=name, _defs=defs):
+            def unit_of(var, _name=name, _defs=defs, pset_units=pset_units):
                 unit = use_unit(var, _name, _defs)
                 if unit is not None:
                     pset_units[unit] = units[unit]
@@ -315,8 +341,14 @@ def _build_ssd(built, all_inputs: bool):
         conns = etree.SubElement(sys_el, _q("ssd", "Connections"))
         for conn in system.connections:
             (sc, sp), (dc, dp) = conn.src.split(".", 1), conn.dst.split(".", 1)
-            c = etree.SubElement(conns, _q("ssd", "Connection"), startElement=idents[sc], startConnector=sp,
-                                 endElement=idents[dc], endConnector=dp)
+            c = etree.SubElement(
+                conns,
+                _q("ssd", "Connection"),
+                startElement=idents[sc],
+                startConnector=sp,
+                endElement=idents[dc],
+                endConnector=dp,
+            )
             if conn.delayed or conn.conversion:  # SSP has neither; keep our flags as an annotation
                 notes = etree.SubElement(c, _q("ssd", "Annotations"))
                 note = etree.SubElement(notes, _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
@@ -329,8 +361,9 @@ def _build_ssd(built, all_inputs: bool):
     notes = etree.SubElement(sys_el, _q("ssd", "Annotations"))
     note = etree.SubElement(notes, _q("ssc", "Annotation"), type=OMS_ANNOTATION_TYPE)
     info = etree.SubElement(etree.SubElement(note, f"{{{OMS_NS}}}Annotations"), f"{{{OMS_NS}}}SimulationInformation")
-    etree.SubElement(info, f"{{{OMS_NS}}}FixedStepMaster", description="oms-ma",
-                     stepSize=_xs_double(spec.system.step_s))
+    etree.SubElement(
+        info, f"{{{OMS_NS}}}FixedStepMaster", description="oms-ma", stepSize=_xs_double(spec.system.step_s)
+    )
 
     if enums:
         e_el = etree.SubElement(root, _q("ssd", "Enumerations"))
@@ -347,14 +380,19 @@ def _build_ssd(built, all_inputs: bool):
         experiment.set("stopTime", _xs_double(spec.system.stop_time_s))
     notes = etree.SubElement(experiment, _q("ssd", "Annotations"))
     note = etree.SubElement(notes, _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
-    etree.SubElement(note, f"{{{WPL_NS}}}FixedStepMaster", stepSize=_xs_double(spec.system.step_s),
-                     algorithm="gauss-seidel", recordEverySteps=str(spec.system.record_every_steps))
+    etree.SubElement(
+        note,
+        f"{{{WPL_NS}}}FixedStepMaster",
+        stepSize=_xs_double(spec.system.step_s),
+        algorithm="gauss-seidel",
+        recordEverySteps=str(spec.system.record_every_steps),
+    )
     return root
 
 
 def _schema(name: str):
-    from lxml import etree
     import fmpy.ssp.ssd as ssd
+    from lxml import etree
 
     return etree.XMLSchema(file=os.path.join(os.path.dirname(ssd.__file__), "schema", name))
 
@@ -378,7 +416,7 @@ def validate_ssp(path: str | os.PathLike, label: str | None = None) -> None:
 
 
 def export_ssp(built, out_path: str | os.PathLike, *, all_inputs: bool = False) -> Path:
-    """Write ``built`` (a :class:`~wpl_mbd.build.BuiltSystem` of FMUs only) as an SSP 1.0 file.
+    """Write ``built`` (a :class:`~wpl_mbd.assembly.BuiltSystem` of FMUs only) as an SSP 1.0 file.
 
     Raises :class:`ConfigError` for a component that is not an FMU, or one with its own
     communication step (SSP 1.0 has one step for the system). The file is validated
@@ -453,8 +491,10 @@ def ssp_parameter_set(path: str | os.PathLike):
             return next(iter(items[p.value]))  # simulate_ssp sets an Enumeration by its value
         if p.type == "Enumeration":
             raise WplError(f"{path}: parameter '{p.name}' = {p.value!r}: not one item of the SSD's enumerations")
-        raise WplError(f"{path}: parameter '{p.name}' is of type {p.type}: simulate_ssp (fmpy 0.3) sets Real, "
-                       "Integer, Boolean and Enumeration values only")
+        raise WplError(
+            f"{path}: parameter '{p.name}' is of type {p.type}: simulate_ssp (fmpy 0.3) sets Real, "
+            "Integer, Boolean and Enumeration values only"
+        )
 
     def visit(element) -> None:  # children first: bindings of higher levels override
         if isinstance(element, System):
@@ -477,8 +517,10 @@ def ssp_parameter_set(path: str | os.PathLike):
     for full in values:
         for comp in components:
             if full.startswith(comp) and not full.startswith(comp + "."):
-                raise WplError(f"{path}: parameter '{full}' would be applied to component '{comp}' by "
-                               "simulate_ssp (it matches by name prefix); rename the component")
+                raise WplError(
+                    f"{path}: parameter '{full}' would be applied to component '{comp}' by "
+                    "simulate_ssp (it matches by name prefix); rename the component"
+                )
     pset = ParameterSet(name=ssd.name)
     pset.parameters = [Parameter(name=n, type=t, value=v) for n, (t, v) in values.items()]
     return pset

@@ -33,18 +33,20 @@ def iteration_metrics(run, path: SinusoidPath) -> list[dict]:
         mask = (it == s.iteration) & (learning == 1.0)
         fnorm = np.linalg.norm(force[mask], axis=1)
         err = errors[mask]
-        rows.append({
-            "iteration": s.iteration,
-            "force_function": float(s.force_function_N),
-            "max_force_N": float(fnorm.max()),
-            "mean_force_N": float(fnorm.mean()),
-            "mean_path_error_m": float(err.mean()),
-            "max_path_error_m": float(err.max()),
-            "period_s": float(record.period_s),
-            "waypoints_added": int(s.waypoints_added),
-            "waypoints_moved": int(s.waypoints_moved),
-            "samples": int(mask.sum()),
-        })
+        rows.append(
+            {
+                "iteration": s.iteration,
+                "force_function": float(s.force_function_N),
+                "max_force_N": float(fnorm.max()),
+                "mean_force_N": float(fnorm.mean()),
+                "mean_path_error_m": float(err.mean()),
+                "max_path_error_m": float(err.max()),
+                "period_s": float(record.period_s),
+                "waypoints_added": int(s.waypoints_added),
+                "waypoints_moved": int(s.waypoints_moved),
+                "samples": int(mask.sum()),
+            }
+        )
     return rows
 
 
@@ -59,8 +61,9 @@ def iterations_to_converge(rows: list[dict], criterion: str, path_error_toleranc
     elif criterion == "mean_path_error":
         ok = [r["mean_path_error_m"] <= path_error_tolerance_m for r in rows]
     else:
-        raise ConfigError("<convergence>", "convergence.criterion", criterion,
-                          "must be 'force_function_zero' or 'mean_path_error'")
+        raise ConfigError(
+            "<convergence>", "convergence.criterion", criterion, "must be 'force_function_zero' or 'mean_path_error'"
+        )
     first = None
     for row, good in zip(rows, ok):
         if good and first is None:

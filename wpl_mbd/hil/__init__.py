@@ -6,4 +6,4 @@ Layer: above ``build`` (it builds systems), below ``cli``. Device facts: ``docs/
 
 from .factory import register_models as _register_models
 
-_register_models()  # the registry's provider of kind "hil" (wpl_mbd.build.registry.PROVIDERS)
+_register_models()  # the registry's provider of kind "hil" (wpl_mbd.assembly.registry.PROVIDERS)

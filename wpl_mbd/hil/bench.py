@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build.from_system_file import BuiltSystem
-from ..build.run import MethodRun, position_columns, sources_of
+from ..assembly.from_system_file import BuiltSystem
+from ..assembly.run import MethodRun, position_columns, sources_of
 from ..components.controller import IterationRecord
 from ..config.scenario import load_scenario
 from ..config.system_file import load_system_file
@@ -30,12 +30,13 @@ from .realtime import RealtimeMaster, SafeStop
 MAX_STEP_S, MIN_STEP_S = 0.01, 0.001
 
 
-def load_bench(path, dry_run: bool, iterations: int | None = None, scenario: str | None = None,
-               overrides: dict | None = None) -> BuiltSystem:
+def load_bench(
+    path, dry_run: bool, iterations: int | None = None, scenario: str | None = None, overrides: dict | None = None
+) -> BuiltSystem:
     """The built system; ``scenario`` replaces the system file's (a shorter rehearsal path), and
     so does its iteration count unless ``iterations`` is given; ``overrides`` component parameters
     ("component.parameter" -> value)."""
-    from ..build.from_system_file import with_parameters
+    from ..assembly.from_system_file import with_parameters
 
     spec, scenario_path = load_system_file(path)
     if overrides:
@@ -45,7 +46,10 @@ def load_bench(path, dry_run: bool, iterations: int | None = None, scenario: str
     step = spec.system.step_s
     if not MIN_STEP_S - 1e-12 <= step <= MAX_STEP_S + 1e-12:
         from ..errors import ConfigError
-        raise ConfigError(str(path), "system.step_s", step, "a hil run steps at 100 Hz to 1 kHz: 0.001 <= step_s <= 0.01")
+
+        raise ConfigError(
+            str(path), "system.step_s", step, "a hil run steps at 100 Hz to 1 kHz: 0.001 <= step_s <= 0.01"
+        )
     sc = load_scenario(scenario if scenario else scenario_path) if (scenario or scenario_path) else None
     if iterations is not None:
         source = "--iterations"
@@ -76,25 +80,42 @@ def preflight(built: BuiltSystem) -> list[dict]:
 
 def preflight_text(built: BuiltSystem, rows: list[dict], dry_run: bool) -> str:
     meta = built.spec.system
-    lines = [f"pre-flight: {meta.name} ({'DRY RUN: simulator/twin' if dry_run else 'REAL HARDWARE'}), "
-             f"step {meta.step_s * 1e3:g} ms ({1 / meta.step_s:g} Hz), method {built.method}, "
-             f"{built.iterations} iterations (from {getattr(built, 'iterations_source', 'the system file')})"]
+    lines = [
+        f"pre-flight: {meta.name} ({'DRY RUN: simulator/twin' if dry_run else 'REAL HARDWARE'}), "
+        f"step {meta.step_s * 1e3:g} ms ({1 / meta.step_s:g} Hz), method {built.method}, "
+        f"{built.iterations} iterations (from {getattr(built, 'iterations_source', 'the system file')})"
+    ]
     for r in rows:
-        lines.append(f"  {r['component']:8s} {r['device']}: rate {r['rate_Hz']} Hz, last frame age "
-                     f"{r['last_frame_age_s']} s, limits {json.dumps(r['limits'])}"
-                     + (f", id {json.dumps(r['identification'])}" if r.get("identification") else ""))
+        lines.append(
+            f"  {r['component']:8s} {r['device']}: rate {r['rate_Hz']} Hz, last frame age "
+            f"{r['last_frame_age_s']} s, limits {json.dumps(r['limits'])}"
+            + (f", id {json.dumps(r['identification'])}" if r.get("identification") else "")
+        )
     return "\n".join(lines)
 
 
-def run_bench(built: BuiltSystem, out: Path, yes: bool, dry_run: bool, ask=input, say=print,
-              on_latch=None, realtime_priority: int = 0) -> dict:
+def run_bench(
+    built: BuiltSystem,
+    out: Path,
+    yes: bool,
+    dry_run: bool,
+    ask=input,
+    say=print,
+    on_latch=None,
+    realtime_priority: int = 0,
+) -> dict:
     """Pre-flight, confirm, run, save. Returns hil.json's content."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     c = built.controller
-    master = RealtimeMaster(built.system, built.spec.system.step_s, controller=c,
-                            record_every=built.spec.system.record_every_steps, on_latch=on_latch,
-                            realtime_priority=realtime_priority)
+    master = RealtimeMaster(
+        built.system,
+        built.spec.system.step_s,
+        controller=c,
+        record_every=built.spec.system.record_every_steps,
+        on_latch=on_latch,
+        realtime_priority=realtime_priority,
+    )
     error, rows = None, []
     log = None
     try:
@@ -104,13 +125,24 @@ def run_bench(built: BuiltSystem, out: Path, yes: bool, dry_run: bool, ask=input
             try:
                 answer = ask("start? type 'yes' to move: ")
             except EOFError:  # no terminal to ask on (CI, a pipe)
-                raise WplError("not confirmed: no input to ask for confirmation on; pass --yes to start without "
-                               "asking (nothing moved)") from None
+                raise WplError(
+                    "not confirmed: no input to ask for confirmation on; pass --yes to start without "
+                    "asking (nothing moved)"
+                ) from None
             if answer.strip().lower() != "yes":
                 raise WplError("not confirmed: nothing moved")
-        log = HilLog(out / "run.mcap", master.keys, {"system": built.spec.system.name, "file": str(built.file),
-                                                     "dry_run": dry_run, "method": built.method,
-                                                     "step_s": master.h, "devices": rows})
+        log = HilLog(
+            out / "run.mcap",
+            master.keys,
+            {
+                "system": built.spec.system.name,
+                "file": str(built.file),
+                "dry_run": dry_run,
+                "method": built.method,
+                "step_s": master.h,
+                "devices": rows,
+            },
+        )
         master.log = log
         master.initialize(0.0)
         master.run_realtime(built._steps())
@@ -139,8 +171,14 @@ def run_bench(built: BuiltSystem, out: Path, yes: bool, dry_run: bool, ask=input
             error = error or f"terminate failed: {type(exc).__name__}: {exc}"
     if c is not None and error is None and len(c.records) < c.iterations:
         error = f"stopped after {len(c.records)} of {c.iterations} iterations"
-    summary = {"system": built.spec.system.name, "dry_run": dry_run, "error": error, "devices": rows,
-               "timing": master.timing.figures(), "safe_stop": master.safety.latched}
+    summary = {
+        "system": built.spec.system.name,
+        "dry_run": dry_run,
+        "error": error,
+        "devices": rows,
+        "timing": master.timing.figures(),
+        "safe_stop": master.safety.latched,
+    }
     if log is not None:
         summary.update(write_results(built, out / "run.mcap", out, error))
     (out / "hil.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -156,8 +194,16 @@ def run_from_log(built: BuiltSystem, log_path: Path, error: str | None = None) -
     records = []
     for it in data["iterations"]:
         arr = {k: np.array(it[k], dtype=float) for k in ("waypoints", "waypoints_star", "forces", "next_waypoints")}
-        s = IterationSummary(it["iteration"], arr["waypoints"], arr["waypoints_star"], arr["forces"],
-                             it["force_function_N"], it["waypoints_added"], it["waypoints_moved"], arr["next_waypoints"])
+        s = IterationSummary(
+            it["iteration"],
+            arr["waypoints"],
+            arr["waypoints_star"],
+            arr["forces"],
+            it["force_function_N"],
+            it["waypoints_added"],
+            it["waypoints_moved"],
+            arr["next_waypoints"],
+        )
         records.append(IterationRecord(s, it["t_start_s"], it["t_end_s"]))
     c = built.controller
     forces = sources_of(built.system, [f"{c.name}.force_{a}_N" for a in "xyz"])
@@ -168,8 +214,8 @@ def write_results(built: BuiltSystem, log_path: Path, out: Path, error: str | No
     """metrics.json, time series, Fig. 7a/8a/9, Table II: all from the log."""
     if built.controller is None:
         return {}
-    from ..reproduce import method_metrics
     from ..report.experiment import write_system_results
+    from ..reproduce import method_metrics
 
     run = run_from_log(built, log_path, error)
     if not run.records:

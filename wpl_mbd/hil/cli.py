@@ -11,34 +11,64 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("hil", help="hardware in the loop: run a bench system, start the FT300 simulator or the Sawyer twin",
-                       description="Hardware in the loop (docs/hil.md).")
+    p = sub.add_parser(
+        "hil",
+        help="hardware in the loop: run a bench system, start the FT300 simulator or the Sawyer twin",
+        description="Hardware in the loop (docs/hil.md).",
+    )
     hs = p.add_subparsers(dest="hil_command", required=True, metavar="HIL_COMMAND")
-    r = hs.add_parser("run", help="run a system file with hil components on the wall clock",
-                      description="Pre-flight (each device, its rate, limits, last frame age), confirmation, the "
-                                  "real-time run with safety limits and an MCAP log (run.mcap), then metrics.json, "
-                                  "figures and hil.json from the log.")
+    r = hs.add_parser(
+        "run",
+        help="run a system file with hil components on the wall clock",
+        description="Pre-flight (each device, its rate, limits, last frame age), confirmation, the "
+        "real-time run with safety limits and an MCAP log (run.mcap), then metrics.json, "
+        "figures and hil.json from the log.",
+    )
     r.add_argument("system", help="system file, e.g. models/systems/hil-sawyer.toml")
     r.add_argument("--dry-run", action="store_true", help="replace each hil device by its simulator / digital twin")
     r.add_argument("--yes", action="store_true", help="do not ask for confirmation after the pre-flight")
     r.add_argument("--out", help="output folder (default results/<system>-hil[-dry-run]/)")
     r.add_argument("--iterations", type=int, help="override the number of iterations (>= 1)")
-    r.add_argument("--scenario", help="another scenario file (e.g. a shorter rehearsal path); its iteration count "
-                                      "replaces the system file's unless --iterations is given")
-    r.add_argument("--set", action="append", default=[], metavar="COMPONENT.PARAMETER=VALUE",
-                   help="override a component parameter (repeatable), e.g. robot.state_limit_s=0.1")
-    r.add_argument("--realtime-priority", type=int, default=0, metavar="P",
-                   help="run the loop thread SCHED_FIFO at priority P (1-99; Linux, needs CAP_SYS_NICE)")
+    r.add_argument(
+        "--scenario",
+        help="another scenario file (e.g. a shorter rehearsal path); its iteration count "
+        "replaces the system file's unless --iterations is given",
+    )
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="COMPONENT.PARAMETER=VALUE",
+        help="override a component parameter (repeatable), e.g. robot.state_limit_s=0.1",
+    )
+    r.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        metavar="P",
+        help="run the loop thread SCHED_FIFO at priority P (1-99; Linux, needs CAP_SYS_NICE)",
+    )
     r.set_defaults(func=cmd_run)
-    s = hs.add_parser("ft300-sim", help="start the FT300 simulator on a pty and print its device path",
-                      description="A simulated Robotiq FT 300 (Modbus RTU + 100 Hz stream) on a pseudo-terminal; "
-                                  "runs until Ctrl-C.")
-    s.add_argument("--force", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("FX", "FY", "FZ"),
-                   help="constant force streamed, N")
+    s = hs.add_parser(
+        "ft300-sim",
+        help="start the FT300 simulator on a pty and print its device path",
+        description="A simulated Robotiq FT 300 (Modbus RTU + 100 Hz stream) on a pseudo-terminal; runs until Ctrl-C.",
+    )
+    s.add_argument(
+        "--force",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("FX", "FY", "FZ"),
+        help="constant force streamed, N",
+    )
     s.add_argument("--link", help="device path to create (a symlink to the pty; default in a temp folder)")
     s.set_defaults(func=cmd_ft300_sim)
-    t = hs.add_parser("sawyer-twin", help="start the Sawyer digital twin (rosbridge websocket, DART)",
-                      description="A rosbridge-protocol server on loopback backed by the DART Sawyer; runs until Ctrl-C.")
+    t = hs.add_parser(
+        "sawyer-twin",
+        help="start the Sawyer digital twin (rosbridge websocket, DART)",
+        description="A rosbridge-protocol server on loopback backed by the DART Sawyer; runs until Ctrl-C.",
+    )
     t.add_argument("--port", type=int, default=9090, help="TCP port (0: any free port); default 9090")
     t.add_argument("--dart", default="{}", help="DART Sawyer parameters as JSON (gains, task origin, start)")
     t.set_defaults(func=cmd_sawyer_twin)
@@ -95,7 +125,7 @@ def _overrides(items: list[str]) -> dict:
         try:
             out[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
-            raise WplError(f"--set {item!r}: the value must be a TOML value (1.5, true, \"text\")") from None
+            raise WplError(f'--set {item!r}: the value must be a TOML value (1.5, true, "text")') from None
     return out
 
 
@@ -115,18 +145,21 @@ def cmd_run(args) -> int:
         while input("robot stopped. type 'reset' to resume once clear, 'end' to end the run: ").strip() == "reset":
             if master.safety.reset(master.values, master._learning()):
                 return True
-            print(f"still violated: {'; '.join(master.safety.violations(master.values, master._learning()))}",
-                  file=sys.stderr)
+            print(
+                f"still violated: {'; '.join(master.safety.violations(master.values, master._learning()))}",
+                file=sys.stderr,
+            )
         return False
 
     t = time.monotonic()
-    summary = run_bench(built, out, args.yes, args.dry_run, on_latch=on_latch,
-                        realtime_priority=args.realtime_priority)
+    summary = run_bench(built, out, args.yes, args.dry_run, on_latch=on_latch, realtime_priority=args.realtime_priority)
     tm = summary["timing"]
-    print(f"{tm['points']} points at {tm['rate_Hz']:g} Hz in {time.monotonic() - t:.1f} s: jitter p50 "
-          f"{tm['jitter_p50_ms']:.3f} ms, p99 {tm['jitter_p99_ms']:.3f} ms, max {tm['jitter_max_ms']:.3f} ms, "
-          f"{tm['deadline_misses']} deadline misses; {summary.get('iterations', 0)} iterations"
-          + (f"; priority {tm['priority']}" if tm.get("priority") else ""))
+    print(
+        f"{tm['points']} points at {tm['rate_Hz']:g} Hz in {time.monotonic() - t:.1f} s: jitter p50 "
+        f"{tm['jitter_p50_ms']:.3f} ms, p99 {tm['jitter_p99_ms']:.3f} ms, max {tm['jitter_max_ms']:.3f} ms, "
+        f"{tm['deadline_misses']} deadline misses; {summary.get('iterations', 0)} iterations"
+        + (f"; priority {tm['priority']}" if tm.get("priority") else "")
+    )
     if (out / "run.mcap").is_file():
         print(f"log {out / 'run.mcap'}; results written to {out}")
     else:

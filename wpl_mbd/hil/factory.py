@@ -1,6 +1,6 @@
 """Building ``kind = "hil"`` slots: the real device, or in a dry run its simulator / twin.
 
-The registry entries (``wpl_mbd.build.registry``, kind ``hil``: ``ft300``, ``sawyer``) are
+The registry entries (``wpl_mbd.assembly.registry``, kind ``hil``: ``ft300``, ``sawyer``) are
 registered when ``wpl_mbd.hil`` is imported. They build only inside ``hil_components(dry_run)``
 (what ``wpl-mbd hil run`` uses); elsewhere a hil slot is refused. Everything a dry run starts
 (a simulator thread, a twin process) is owned by the component and ends with its ``terminate``.
@@ -41,10 +41,24 @@ class TwinProcess:
         root = Path(__file__).resolve().parents[2]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "wpl_mbd.cli", "hil", "sawyer-twin", "--port", str(port),
-             "--dart", json.dumps(dart_parameters)],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, preexec_fn=_die_with_parent,
-            start_new_session=True)  # a Ctrl-C at the terminal reaches the run, not the "robot"
+            [
+                sys.executable,
+                "-m",
+                "wpl_mbd.cli",
+                "hil",
+                "sawyer-twin",
+                "--port",
+                str(port),
+                "--dart",
+                json.dumps(dart_parameters),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=env,
+            preexec_fn=_die_with_parent,
+            start_new_session=True,
+        )  # a Ctrl-C at the terminal reaches the run, not the "robot"
         line = self.proc.stdout.readline()
         if not line.startswith("sawyer twin: ws://"):
             self.stop()
@@ -63,8 +77,11 @@ class TwinProcess:
 
 def twin_parameters(params: dict, bindings: dict) -> dict:
     """The DART Sawyer of the twin: the component's gains and task frame, the scenario's start."""
-    out = {"mode": "compliant", "stiffness_xy_N_per_m": float(params["stiffness_xy_N_per_m"]),
-           "damping_xy_N_s_per_m": float(params["damping_xy_N_s_per_m"])}
+    out = {
+        "mode": "compliant",
+        "stiffness_xy_N_per_m": float(params["stiffness_xy_N_per_m"]),
+        "damping_xy_N_s_per_m": float(params["damping_xy_N_s_per_m"]),
+    }
     for a in "xyz":
         out[f"task_origin_{a}_m"] = float(params[f"task_origin_{a}_m"])
         if f"start_{a}_m" in bindings:
@@ -116,8 +133,12 @@ def build_hil(name: str, model: str, params: dict, ctx, dry_run: bool, seed: int
 def _factory(model: str):
     def factory(name: str, params: dict, ctx):
         if _state["dry_run"] is None:
-            raise ConfigError(ctx.file, f"components.{name}.kind", "hil",
-                              "hardware-in-the-loop components run only under `wpl-mbd hil run` (docs/hil.md)")
+            raise ConfigError(
+                ctx.file,
+                f"components.{name}.kind",
+                "hil",
+                "hardware-in-the-loop components run only under `wpl-mbd hil run` (docs/hil.md)",
+            )
         comp = build_hil(name, model, params, ctx, _state["dry_run"], seed=len(_state["built"]))
         _state["built"].append(comp)
         return comp
@@ -126,7 +147,7 @@ def _factory(model: str):
 
 
 def register_models() -> None:
-    from ..build.registry import register_factory
+    from ..assembly.registry import register_factory
 
     register_factory("hil", "ft300", ft300_component.DESCRIPTION, _factory("ft300"))
     register_factory("hil", "sawyer", sawyer_component.DESCRIPTION, _factory("sawyer"))

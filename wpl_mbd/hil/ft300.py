@@ -42,8 +42,9 @@ class Sample:
 
 
 class Ft300:
-    def __init__(self, port: str, slave: int = P.SLAVE_ID, timeout_s: float = 0.5,
-                 reconnect_period_s: float = 0.2) -> None:
+    def __init__(
+        self, port: str, slave: int = P.SLAVE_ID, timeout_s: float = 0.5, reconnect_period_s: float = 0.2
+    ) -> None:
         self.port, self.slave, self.timeout_s = port, int(slave), float(timeout_s)
         self.reconnect_period_s = float(reconnect_period_s)
         self.identification: dict[str, object] = {}
@@ -63,8 +64,15 @@ class Ft300:
 
     # -- Modbus ---------------------------------------------------------------------------
     def _connect(self) -> None:
-        client = ModbusSerialClient(self.port, baudrate=P.BAUDRATE, bytesize=P.BYTESIZE, parity=P.PARITY,
-                                    stopbits=P.STOPBITS, timeout=self.timeout_s, retries=1)
+        client = ModbusSerialClient(
+            self.port,
+            baudrate=P.BAUDRATE,
+            bytesize=P.BYTESIZE,
+            parity=P.PARITY,
+            stopbits=P.STOPBITS,
+            timeout=self.timeout_s,
+            retries=1,
+        )
         if not client.connect():
             raise Ft300Error(f"FT300 at {self.port}: cannot open the serial port (19200 8N1)")
         self._client = client
@@ -115,7 +123,7 @@ class Ft300:
         ser.reset_input_buffer()
 
     # -- life cycle -----------------------------------------------------------------------
-    def open(self) -> "Ft300":
+    def open(self) -> Ft300:
         """Configure, identify, start streaming and start the reader thread."""
         self._start()
         self._stop.clear()
@@ -178,8 +186,11 @@ class Ft300:
     def _publish(self, frame: P.Frame, now: float, n: int) -> None:
         tare = self._tare_counts
         counts = [c - t for c, t in zip(frame.counts, tare)]
-        sample = Sample(tuple(c * P.FORCE_PER_COUNT_N for c in counts[:3]),
-                        tuple(c * P.MOMENT_PER_COUNT_N_M for c in counts[3:]), now)
+        sample = Sample(
+            tuple(c * P.FORCE_PER_COUNT_N for c in counts[:3]),
+            tuple(c * P.MOMENT_PER_COUNT_N_M for c in counts[3:]),
+            now,
+        )
         with self._lock:
             self._latest = sample
             self._raw = frame

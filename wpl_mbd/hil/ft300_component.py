@@ -12,7 +12,7 @@ Outputs are the latest frame the reader thread parsed (no interpolation, tare re
 from __future__ import annotations
 
 import time
-from typing import Mapping
+from collections.abc import Mapping
 
 from ..components.protocol import Component, ComponentDescription, Port
 from ..errors import ConfigError
@@ -28,8 +28,11 @@ PARAMETERS: dict[str, tuple] = {
     "port": ("1", "/dev/ttyUSB0", "serial device of the RS-485 adapter"),
     "slave_id": ("1", float(SLAVE_ID), "Modbus slave id (the FT 300's is 9)"),
     "tare_on_start": ("1", True, "zero the readings on the first frames (handle unloaded)"),
-    "max_force_N": ("N", ISO_TS_15066_HAND_QUASI_STATIC_N,
-                    "safe stop above this interaction force (ISO/TS 15066 hand, quasi-static)"),
+    "max_force_N": (
+        "N",
+        ISO_TS_15066_HAND_QUASI_STATIC_N,
+        "safe stop above this interaction force (ISO/TS 15066 hand, quasi-static)",
+    ),
     "sample_rate_Hz": ("Hz", RATE_HZ, "stream rate"),
     "stale_after_s": ("s", 2.0 / RATE_HZ, "safe stop when the latest frame is older (default two periods)"),
 }
@@ -39,12 +42,16 @@ DESCRIPTION = ComponentDescription(
     inputs=tuple(Port(f"force_{a}_N", "N", f"dry run only: the force {a} the simulator streams", 0.0) for a in AXES),
     outputs=tuple(Port(f"measured_force_{a}_N", "N", f"measured force {a}") for a in AXES)
     + tuple(Port(f"measured_moment_{a}_N_m", "N.m", f"measured moment {a}") for a in AXES)
-    + (Port("frame_age_s", "s", "age of the latest frame when read"),
-       Port("bad_crc_frames", "1", "frames dropped for a wrong CRC"),
-       Port("frame_rate_Hz", "Hz", "measured stream rate")),
+    + (
+        Port("frame_age_s", "s", "age of the latest frame when read"),
+        Port("bad_crc_frames", "1", "frames dropped for a wrong CRC"),
+        Port("frame_rate_Hz", "Hz", "measured stream rate"),
+    ),
     # stale_after_s has no start: its default follows sample_rate_Hz (two periods)
-    parameters=tuple(Port(k, v[0], v[2], v[1] if isinstance(v[1], float) and k != "stale_after_s" else None)
-                     for k, v in PARAMETERS.items()),
+    parameters=tuple(
+        Port(k, v[0], v[2], v[1] if isinstance(v[1], float) and k != "stale_after_s" else None)
+        for k, v in PARAMETERS.items()
+    ),
     feedthrough=frozenset(),
     description="Robotiq FT 300 over RS-485 (Modbus RTU + 100 Hz stream)",
 )
@@ -52,13 +59,23 @@ DESCRIPTION = ComponentDescription(
 
 def validate_parameters(given: Mapping[str, object], file: str, where: str) -> dict:
     numbers = [k for k, v in PARAMETERS.items() if isinstance(v[1], float)]
-    out = checked_parameters(given, {k: v[1] for k, v in PARAMETERS.items()}, {k: v[0] for k, v in PARAMETERS.items()},
-                             {k: (0.0, None, True) for k in numbers}, file, where)  # every number > 0
+    out = checked_parameters(
+        given,
+        {k: v[1] for k, v in PARAMETERS.items()},
+        {k: v[0] for k, v in PARAMETERS.items()},
+        {k: (0.0, None, True) for k in numbers},
+        file,
+        where,
+    )  # every number > 0
     if out["max_force_N"] > ISO_TS_15066_HAND_QUASI_STATIC_N:
-        raise ConfigError(file, f"{where}.max_force_N", out["max_force_N"],
-                          f"must be in (0, {ISO_TS_15066_HAND_QUASI_STATIC_N:g}] N: a safe stop above the "
-                          f"permissible quasi-static contact force for the hand of ISO/TS 15066 (Table A.2) "
-                          f"would let the robot press a hand harder than the standard permits")
+        raise ConfigError(
+            file,
+            f"{where}.max_force_N",
+            out["max_force_N"],
+            f"must be in (0, {ISO_TS_15066_HAND_QUASI_STATIC_N:g}] N: a safe stop above the "
+            f"permissible quasi-static contact force for the hand of ISO/TS 15066 (Table A.2) "
+            f"would let the robot press a hand harder than the standard permits",
+        )
     if "stale_after_s" not in given:
         out["stale_after_s"] = 2.0 / float(out["sample_rate_Hz"])
     if out["slave_id"] != int(out["slave_id"]) or not 1 <= out["slave_id"] <= 247:
@@ -129,7 +146,10 @@ class Ft300Component(Component):
 
     def preflight(self) -> dict:
         d = self.driver
-        return {"device": f"FT 300 at {self.port}" + (" (simulator)" if self.simulator else ""),
-                "identification": d.identification if d else {}, "rate_Hz": round(d.rate_Hz(), 1) if d else None,
-                "limits": {"max_force_N": self.max_force_N, "stale_after_s": self.stale_after_s},
-                "last_frame_age_s": round(d.age_s(), 4) if d else None}
+        return {
+            "device": f"FT 300 at {self.port}" + (" (simulator)" if self.simulator else ""),
+            "identification": d.identification if d else {},
+            "rate_Hz": round(d.rate_Hz(), 1) if d else None,
+            "limits": {"max_force_N": self.max_force_N, "stale_after_s": self.stale_after_s},
+            "last_frame_age_s": round(d.age_s(), 4) if d else None,
+        }

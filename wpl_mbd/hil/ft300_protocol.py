@@ -14,12 +14,12 @@ from pymodbus.framer.rtu import FramerRTU
 
 BAUDRATE, BYTESIZE, PARITY, STOPBITS = 19200, 8, "N", 1
 SLAVE_ID = 9
-REG_FORCES = 180            # 180-185: Fx, Fy, Fz, Mx, My, Mz (int16, polled)
-REG_STREAM = 410            # write 0x0200 (function 16) to start stream mode
+REG_FORCES = 180  # 180-185: Fx, Fy, Fz, Mx, My, Mz (int16, polled)
+REG_STREAM = 410  # write 0x0200 (function 16) to start stream mode
 STREAM_START = 0x0200
-REG_FIRMWARE, FIRMWARE_COUNT = 500, 3   # firmware version (3 registers, read as text)
-REG_SERIAL, SERIAL_COUNT = 510, 2       # serial number (2 registers, read as a 32-bit number)
-REG_YEAR = 514                          # production year
+REG_FIRMWARE, FIRMWARE_COUNT = 500, 3  # firmware version (3 registers, read as text)
+REG_SERIAL, SERIAL_COUNT = 510, 2  # serial number (2 registers, read as a 32-bit number)
+REG_YEAR = 514  # production year
 START = b"\x20\x4e"
 FRAME_LEN = 16
 FORCE_PER_COUNT_N = 0.01

@@ -27,8 +27,12 @@ from pymodbus.constants import ExcCodes
 from pymodbus.framer.rtu import FramerRTU
 from pymodbus.pdu import ExceptionResponse
 from pymodbus.pdu.decoders import DecodePDU
-from pymodbus.pdu.register_message import (ReadHoldingRegistersRequest, ReadHoldingRegistersResponse,
-                                           WriteMultipleRegistersRequest, WriteMultipleRegistersResponse)
+from pymodbus.pdu.register_message import (
+    ReadHoldingRegistersRequest,
+    ReadHoldingRegistersResponse,
+    WriteMultipleRegistersRequest,
+    WriteMultipleRegistersResponse,
+)
 
 from . import ft300_protocol as P
 
@@ -37,7 +41,7 @@ IDENTIFICATION = {"firmware": "1.0.0", "serial_number": 0x00012345, "production_
 
 def _text_registers(text: str, count: int) -> list[int]:
     raw = text.encode("ascii")[: 2 * count].ljust(2 * count, b"\x00")
-    return [int.from_bytes(raw[i:i + 2], "big") for i in range(0, 2 * count, 2)]
+    return [int.from_bytes(raw[i : i + 2], "big") for i in range(0, 2 * count, 2)]
 
 
 def counts_of(force_N, moment_N_m=(0.0, 0.0, 0.0)) -> list[int]:
@@ -47,8 +51,13 @@ def counts_of(force_N, moment_N_m=(0.0, 0.0, 0.0)) -> list[int]:
 
 
 class Ft300Simulator:
-    def __init__(self, link: str | Path | None = None, rate_Hz: float = P.RATE_HZ, seed: int = 0,
-                 identification: dict | None = None) -> None:
+    def __init__(
+        self,
+        link: str | Path | None = None,
+        rate_Hz: float = P.RATE_HZ,
+        seed: int = 0,
+        identification: dict | None = None,
+    ) -> None:
         self._dir = None
         if link is None:
             self._dir = tempfile.mkdtemp(prefix="ft300-sim-")
@@ -220,7 +229,7 @@ class Ft300Simulator:
             frame[15] ^= 0x5A
         if garbage:
             g = self.rng.integers(0, 256, garbage).astype(np.uint8).tobytes()
-            self._write(g[: garbage // 2] + P.START + g[garbage // 2:])
+            self._write(g[: garbage // 2] + P.START + g[garbage // 2 :])
         self.frames_sent += 1
         self._held.append(bytes(frame))
         if len(self._held) < self._merge:
@@ -229,7 +238,7 @@ class Ft300Simulator:
         if self._split > 1:
             step = max(1, len(data) // self._split)
             for i in range(0, len(data), step):
-                self._write(data[i:i + step])
+                self._write(data[i : i + step])
                 time.sleep(0.001)
         else:
             self._write(data)

@@ -52,9 +52,12 @@ class Ft300SimulatorProcess:
         ctx = mp.get_context("spawn")
         self._shared = ctx.Array("i", 6)
         self._ready, self._stop = ctx.Event(), ctx.Event()
-        self._proc = ctx.Process(target=_serve, name="ft300-sim", daemon=True,
-                                 args=(self.path, self.rate_Hz, self.seed, self._shared, self._ready, self._stop,
-                                       os.getpid()))
+        self._proc = ctx.Process(
+            target=_serve,
+            name="ft300-sim",
+            daemon=True,
+            args=(self.path, self.rate_Hz, self.seed, self._shared, self._ready, self._stop, os.getpid()),
+        )
 
     def start(self, timeout_s: float = 30.0) -> str:
         """Start the child and wait until the device is plugged in; returns the device path."""

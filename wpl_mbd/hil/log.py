@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -46,8 +46,13 @@ class HilLog:
     def _add(self, topic: str, payload: dict) -> None:
         now = time.time_ns()
         self._seq += 1
-        self._w.add_message(self._ch[topic], log_time=now, publish_time=now, sequence=self._seq,
-                            data=json.dumps(json_safe(payload), separators=(",", ":")).encode())
+        self._w.add_message(
+            self._ch[topic],
+            log_time=now,
+            publish_time=now,
+            sequence=self._seq,
+            data=json.dumps(json_safe(payload), separators=(",", ":")).encode(),
+        )
         self._file.flush()
 
     def sample(self, t_s: float, wall_s: float, values: list[float]) -> None:
@@ -58,11 +63,21 @@ class HilLog:
 
     def iteration(self, record) -> None:
         s = record.summary
-        self._add("/wpl/iteration", {
-            "iteration": s.iteration, "t_start_s": record.t_start_s, "t_end_s": record.t_end_s,
-            "waypoints": s.waypoints, "waypoints_star": s.waypoints_star, "forces": s.forces,
-            "force_function_N": s.force_function_N, "waypoints_added": s.waypoints_added,
-            "waypoints_moved": s.waypoints_moved, "next_waypoints": s.next_waypoints})
+        self._add(
+            "/wpl/iteration",
+            {
+                "iteration": s.iteration,
+                "t_start_s": record.t_start_s,
+                "t_end_s": record.t_end_s,
+                "waypoints": s.waypoints,
+                "waypoints_star": s.waypoints_star,
+                "forces": s.forces,
+                "force_function_N": s.force_function_N,
+                "waypoints_added": s.waypoints_added,
+                "waypoints_moved": s.waypoints_moved,
+                "next_waypoints": s.next_waypoints,
+            },
+        )
 
     def timing(self, figures: dict) -> None:
         self._add("/wpl/timing", figures)
@@ -80,8 +95,10 @@ def read_log(path: str | Path) -> dict:
     Returns ``columns``, ``samples`` (n x (2 + len(columns)): t_s, wall_s, values; a missing value
     is NaN), ``events``, ``iterations``, ``timing``, ``meta`` and ``complete`` (False when the
     file ends before the MCAP footer)."""
-    channels, out = {}, {"columns": [], "rows": [], "events": [], "iterations": [], "timing": None,
-                         "meta": {}, "complete": False}
+    channels, out = (
+        {},
+        {"columns": [], "rows": [], "events": [], "iterations": [], "timing": None, "meta": {}, "complete": False},
+    )
     with open(path, "rb") as f:
         try:
             for rec in StreamReader(f).records:
@@ -92,8 +109,9 @@ def read_log(path: str | Path) -> dict:
                 elif isinstance(rec, Message):
                     topic, data = channels.get(rec.channel_id), json.loads(rec.data)
                     if topic == "/wpl/sample":
-                        out["rows"].append([data["t_s"], data["wall_s"],
-                                            *[np.nan if v is None else v for v in data["values"]]])
+                        out["rows"].append(
+                            [data["t_s"], data["wall_s"], *[np.nan if v is None else v for v in data["values"]]]
+                        )
                     elif topic == "/wpl/safety":
                         out["events"].append(data)
                     elif topic == "/wpl/iteration":

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 from ..config.values import check_scalar
 from ..errors import ConfigError
 
 
-def checked_parameters(given: Mapping[str, object], defaults: Mapping[str, object], units: Mapping[str, str],
-                       bounds: Mapping[str, tuple], file: str, where: str) -> dict:
+def checked_parameters(
+    given: Mapping[str, object],
+    defaults: Mapping[str, object],
+    units: Mapping[str, str],
+    bounds: Mapping[str, tuple],
+    file: str,
+    where: str,
+) -> dict:
     """``defaults`` with the ``given`` values in their place, each checked before use.
 
     A name not in ``defaults`` is refused; a string parameter (string default) takes a non-empty

@@ -56,14 +56,28 @@ class Timing:
 
     def figures(self) -> dict:
         lat = np.array(self.lateness_s) if self.lateness_s else np.zeros(1)
-        return {"rate_Hz": 1.0 / self.step_s, "points": len(self.lateness_s), "priority": self.priority,
-                "jitter_p50_ms": float(np.percentile(lat, 50) * 1e3), "jitter_p99_ms": float(np.percentile(lat, 99) * 1e3),
-                "jitter_max_ms": float(lat.max() * 1e3), "deadline_misses": self.misses}
+        return {
+            "rate_Hz": 1.0 / self.step_s,
+            "points": len(self.lateness_s),
+            "priority": self.priority,
+            "jitter_p50_ms": float(np.percentile(lat, 50) * 1e3),
+            "jitter_p99_ms": float(np.percentile(lat, 99) * 1e3),
+            "jitter_max_ms": float(lat.max() * 1e3),
+            "deadline_misses": self.misses,
+        }
 
 
 class RealtimeMaster(Master):
-    def __init__(self, system, step_s: float, log=None, controller=None, record_every: int = 1,
-                 on_latch=None, realtime_priority: int = 0) -> None:
+    def __init__(
+        self,
+        system,
+        step_s: float,
+        log=None,
+        controller=None,
+        record_every: int = 1,
+        on_latch=None,
+        realtime_priority: int = 0,
+    ) -> None:
         super().__init__(system, step_s, record_every)
         self.realtime_priority = int(realtime_priority)  # > 0: SCHED_FIFO for the loop thread
         self.priority_applied: str | None = None
@@ -95,8 +109,7 @@ class RealtimeMaster(Master):
     def _latch(self, reason: str) -> None:
         self.stop_robots()  # before anything else
         if self.log:
-            self.log.event("safe_stop", t_s=self.t, reason=reason,
-                           last_sent={r.name: r.last_sent for r in self.robots})
+            self.log.event("safe_stop", t_s=self.t, reason=reason, last_sent={r.name: r.last_sent for r in self.robots})
 
     def run_realtime(self, max_steps: int, progress=None) -> int:
         """Step on the wall clock until a component asks to stop or ``max_steps``."""

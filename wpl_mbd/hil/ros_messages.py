@@ -51,41 +51,86 @@ def interaction_command(active: bool, k_xy: float, d_xy: float) -> dict:
     """x, y compliant (K, D from the system file), z and rotations at maximum impedance;
     every six-vector filled, as the robot requires."""
     return {
-        "header": header(), "interaction_control_active": bool(active),
+        "header": header(),
+        "interaction_control_active": bool(active),
         "K_impedance": [k_xy, k_xy, 0.0, 0.0, 0.0, 0.0],
         "max_impedance": [False, False, True, True, True, True],
         "D_impedance": [d_xy, d_xy, 0.0, 0.0, 0.0, 0.0],
-        "K_nullspace": [0.0] * 7, "force_command": [0.0] * 6,
+        "K_nullspace": [0.0] * 7,
+        "force_command": [0.0] * 6,
         "interaction_frame": {"position": vec((0, 0, 0)), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-        "endpoint_name": "right_hand", "in_endpoint_frame": False, "disable_damping_in_force_control": False,
-        "disable_reference_resetting": False, "interaction_control_mode": [IMPEDANCE_MODE] * 6,
+        "endpoint_name": "right_hand",
+        "in_endpoint_frame": False,
+        "disable_damping_in_force_control": False,
+        "disable_reference_resetting": False,
+        "interaction_control_mode": [IMPEDANCE_MODE] * 6,
         "rotations_for_constrained_zeroG": False,
     }
 
 
 def motion_goal(command: str, waypoints_base_m=(), speed_m_per_s: float = 0.1, accel_m_per_s2: float = 10.0) -> dict:
     """A MotionCommand goal: ``command`` ("start", "stop") and a Cartesian trajectory."""
-    wps = [{"joint_positions": [], "active_endpoint": "right_hand",
-            "pose": {"header": header(), "pose": {"position": vec(p), "orientation": {"x": 0.0, "y": 1.0, "z": 0.0, "w": 0.0}}},
-            "options": {"label": "", "max_joint_speed_ratio": 1.0, "joint_tolerances": [],
-                        "max_joint_accel": [], "max_linear_speed": float(speed_m_per_s),
-                        "max_linear_accel": float(accel_m_per_s2), "max_rotational_speed": 1.0,
-                        "max_rotational_accel": 1.0, "corner_distance": 0.0}}
-           for p in waypoints_base_m]
-    return {"command": command, "trajectory": {
-        "label": "wpl", "joint_names": [], "waypoints": wps,
-        "trajectory_options": {"interpolation_type": "CARTESIAN", "interaction_control": True,
-                               "interaction_params": {}, "nso_start_offset_allowed": False,
-                               "nso_check_end_offset": False, "end_time": {"secs": 0, "nsecs": 0},
-                               "path_interpolation_step": 0.0}}}
+    wps = [
+        {
+            "joint_positions": [],
+            "active_endpoint": "right_hand",
+            "pose": {
+                "header": header(),
+                "pose": {"position": vec(p), "orientation": {"x": 0.0, "y": 1.0, "z": 0.0, "w": 0.0}},
+            },
+            "options": {
+                "label": "",
+                "max_joint_speed_ratio": 1.0,
+                "joint_tolerances": [],
+                "max_joint_accel": [],
+                "max_linear_speed": float(speed_m_per_s),
+                "max_linear_accel": float(accel_m_per_s2),
+                "max_rotational_speed": 1.0,
+                "max_rotational_accel": 1.0,
+                "corner_distance": 0.0,
+            },
+        }
+        for p in waypoints_base_m
+    ]
+    return {
+        "command": command,
+        "trajectory": {
+            "label": "wpl",
+            "joint_names": [],
+            "waypoints": wps,
+            "trajectory_options": {
+                "interpolation_type": "CARTESIAN",
+                "interaction_control": True,
+                "interaction_params": {},
+                "nso_start_offset_allowed": False,
+                "nso_check_end_offset": False,
+                "end_time": {"secs": 0, "nsecs": 0},
+                "path_interpolation_step": 0.0,
+            },
+        },
+    }
 
 
 def joint_command_torque(names, effort) -> dict:
-    return {"header": header(), "mode": TORQUE_MODE, "names": list(names), "position": [], "velocity": [],
-            "acceleration": [], "effort": [float(e) for e in effort]}
+    return {
+        "header": header(),
+        "mode": TORQUE_MODE,
+        "names": list(names),
+        "position": [],
+        "velocity": [],
+        "acceleration": [],
+        "effort": [float(e) for e in effort],
+    }
 
 
 def joint_command_position(names, position) -> dict:
     """Position mode at ``position``: the stop of the torque level (hold where the arm is)."""
-    return {"header": header(), "mode": POSITION_MODE, "names": list(names), "position": [float(p) for p in position],
-            "velocity": [], "acceleration": [], "effort": []}
+    return {
+        "header": header(),
+        "mode": POSITION_MODE,
+        "names": list(names),
+        "position": [float(p) for p in position],
+        "velocity": [],
+        "acceleration": [],
+        "effort": [],
+    }

@@ -39,8 +39,9 @@ class SafetyMonitor:
         for s in self.sensors:
             v = values[s.name]
             if v["frame_age_s"] > s.stale_after_s:
-                found.append(f"{s.name}: sensor frame {v['frame_age_s'] * 1e3:.1f} ms old "
-                             f"(limit {s.stale_after_s * 1e3:g} ms)")
+                found.append(
+                    f"{s.name}: sensor frame {v['frame_age_s'] * 1e3:.1f} ms old (limit {s.stale_after_s * 1e3:g} ms)"
+                )
             f = math.sqrt(sum(v[f"measured_force_{a}_N"] ** 2 for a in "xyz"))
             if f > s.max_force_N:
                 found.append(f"{s.name}: interaction force {f:.1f} N > {s.max_force_N:g} N")
@@ -48,12 +49,16 @@ class SafetyMonitor:
             v, p = values[r.name], r.parameters
             for key in ("endpoint_age_s", "joint_state_age_s"):
                 if v[key] > p["state_limit_s"]:
-                    found.append(f"{r.name}: {key[:-6]} {v[key] * 1e3:.1f} ms old (limit {p['state_limit_s'] * 1e3:g} ms)")
+                    found.append(
+                        f"{r.name}: {key[:-6]} {v[key] * 1e3:.1f} ms old (limit {p['state_limit_s'] * 1e3:g} ms)"
+                    )
             lo, hi = r.workspace
             pos = np.array([v[f"pos_{a}_m"] for a in "xyz"])
             if np.any(pos < lo) or np.any(pos > hi):
-                found.append(f"{r.name}: hand at {np.round(pos, 4).tolist()} m outside the workspace box "
-                             f"{lo.tolist()}..{hi.tolist()} m")
+                found.append(
+                    f"{r.name}: hand at {np.round(pos, 4).tolist()} m outside the workspace box "
+                    f"{lo.tolist()}..{hi.tolist()} m"
+                )
             for j, limit in enumerate(r.joint_speed_limits):
                 dq = v[f"dq_right_j{j}_rad_per_s"]
                 if abs(dq) > limit:
@@ -65,8 +70,10 @@ class SafetyMonitor:
                     found.append(f"{r.name}: target {np.round(end, 4).tolist()} m outside the workspace box")
                 last = self._last_target.get(r.name)
                 if learning and last is not None and np.linalg.norm(end - last) > p["max_waypoint_change_m"]:
-                    found.append(f"{r.name}: target moved {np.linalg.norm(end - last):.4f} m in one update "
-                                 f"(limit {p['max_waypoint_change_m']:g} m)")
+                    found.append(
+                        f"{r.name}: target moved {np.linalg.norm(end - last):.4f} m in one update "
+                        f"(limit {p['max_waypoint_change_m']:g} m)"
+                    )
         return found
 
     def check(self, values: dict, learning: bool) -> str | None:

@@ -25,15 +25,15 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
 from ..components.protocol import Component, ComponentDescription, Port
 from ..components.sawyer_model import JOINT_NAMES
 from ..errors import ComponentError, ConfigError
-from .parameters import checked_parameters
 from . import ros_messages as M
+from .parameters import checked_parameters
 
 AXES = ("x", "y", "z")
 #: The DART Sawyer's default task origin in the base frame (m), ``dart_sawyer.TASK_ORIGIN_M``
@@ -57,12 +57,18 @@ PARAMETERS: dict[str, tuple] = {
     "joint_speed_fraction": ("1", 0.5, 0.01, 1.0, "safe stop above this fraction of a joint's URDF speed limit"),
     "max_waypoint_change_m": ("m", 0.05, 0.001, 1.0, "safe stop when a segment target moves more in one update"),
     "max_speed_m_per_s": ("m/s", 0.25, 0.001, 2.0, "largest segment speed sent"),
-    **{f"task_origin_{a}_m": ("m", TASK_ORIGIN_M[i], -1.5, 1.5, f"task frame origin {a}, base frame")
-       for i, a in enumerate(AXES)},
-    **{f"workspace_min_{a}_m": ("m", lo, -2.0, 2.0, f"workspace box, task frame, lower {a}")
-       for a, lo in zip(AXES, (-0.1, 0.2, -0.05))},
-    **{f"workspace_max_{a}_m": ("m", hi, -2.0, 2.0, f"workspace box, task frame, upper {a}")
-       for a, hi in zip(AXES, (0.7, 0.8, 0.05))},
+    **{
+        f"task_origin_{a}_m": ("m", TASK_ORIGIN_M[i], -1.5, 1.5, f"task frame origin {a}, base frame")
+        for i, a in enumerate(AXES)
+    },
+    **{
+        f"workspace_min_{a}_m": ("m", lo, -2.0, 2.0, f"workspace box, task frame, lower {a}")
+        for a, lo in zip(AXES, (-0.1, 0.2, -0.05))
+    },
+    **{
+        f"workspace_max_{a}_m": ("m", hi, -2.0, 2.0, f"workspace box, task frame, upper {a}")
+        for a, hi in zip(AXES, (0.7, 0.8, 0.05))
+    },
 }
 
 DESCRIPTION = ComponentDescription(
@@ -70,31 +76,49 @@ DESCRIPTION = ComponentDescription(
     inputs=tuple(Port(f"ref_pos_{a}_m", "m", f"reference hand position {a}, task frame") for a in AXES)
     + tuple(Port(f"ref_vel_{a}_m_per_s", "m/s", f"reference hand velocity {a}", 0.0) for a in AXES)
     + tuple(Port(f"ref_acc_{a}_m_per_s2", "m/s2", f"reference hand acceleration {a} (unused)", 0.0) for a in AXES)
-    + tuple(Port(f"ext_force_{a}_N", "N", f"dry run only: the simulated human's force {a} on the twin", 0.0) for a in AXES)
-    + tuple(Port(f"meas_force_{a}_N", "N", f"force sensor reading {a} (unused: the robot's own control)", 0.0) for a in AXES),
+    + tuple(
+        Port(f"ext_force_{a}_N", "N", f"dry run only: the simulated human's force {a} on the twin", 0.0) for a in AXES
+    )
+    + tuple(
+        Port(f"meas_force_{a}_N", "N", f"force sensor reading {a} (unused: the robot's own control)", 0.0) for a in AXES
+    ),
     outputs=tuple(Port(f"pos_{a}_m", "m", f"hand position {a}, task frame (endpoint_state)") for a in AXES)
     + tuple(Port(f"vel_{a}_m_per_s", "m/s", f"hand velocity {a} (endpoint_state)") for a in AXES)
     + tuple(Port(f"q_{j}_rad", "rad", f"joint {j} angle (joint_states)") for j in JOINT_NAMES)
     + tuple(Port(f"dq_{j}_rad_per_s", "rad/s", f"joint {j} speed (joint_states)") for j in JOINT_NAMES)
-    + (Port("endpoint_age_s", "s", "age of the latest endpoint_state"),
-       Port("joint_state_age_s", "s", "age of the latest joint_states")),
-    parameters=tuple(Port(k, v[0], v[4], v[1] if v[2] is not None else None, v[2], v[3]) for k, v in PARAMETERS.items()),
+    + (
+        Port("endpoint_age_s", "s", "age of the latest endpoint_state"),
+        Port("joint_state_age_s", "s", "age of the latest joint_states"),
+    ),
+    parameters=tuple(
+        Port(k, v[0], v[4], v[1] if v[2] is not None else None, v[2], v[3]) for k, v in PARAMETERS.items()
+    ),
     feedthrough=frozenset(),
     description="Rethink Sawyer over rosbridge (interaction control + motion planner, or torque)",
 )
 
 
 def validate_parameters(given: Mapping[str, object], file: str, where: str) -> dict:
-    out = checked_parameters(given, {k: v[1] for k, v in PARAMETERS.items()}, {k: v[0] for k, v in PARAMETERS.items()},
-                             {k: (v[2], v[3], False) for k, v in PARAMETERS.items() if v[2] is not None}, file, where)
+    out = checked_parameters(
+        given,
+        {k: v[1] for k, v in PARAMETERS.items()},
+        {k: v[0] for k, v in PARAMETERS.items()},
+        {k: (v[2], v[3], False) for k, v in PARAMETERS.items() if v[2] is not None},
+        file,
+        where,
+    )
     if out["level"] not in LEVELS:
         raise ConfigError(file, f"{where}.level", out["level"], f"must be one of {LEVELS}")
     if not str(out["url"]).startswith(("ws://", "wss://")):
         raise ConfigError(file, f"{where}.url", out["url"], "must be a websocket URL ws://host:port")
     for a in AXES:
         if out[f"workspace_min_{a}_m"] >= out[f"workspace_max_{a}_m"]:
-            raise ConfigError(file, f"{where}.workspace_min_{a}_m", out[f"workspace_min_{a}_m"],
-                              f"must be < workspace_max_{a}_m = {out[f'workspace_max_{a}_m']}")
+            raise ConfigError(
+                file,
+                f"{where}.workspace_min_{a}_m",
+                out[f"workspace_min_{a}_m"],
+                f"must be < workspace_max_{a}_m = {out[f'workspace_max_{a}_m']}",
+            )
     return out
 
 
@@ -122,8 +146,9 @@ class _Latest:
 class SawyerComponent(Component):
     description = DESCRIPTION
 
-    def __init__(self, name: str, parameters: dict, twin=None, human_force_to_twin: bool = False,
-                 start_m=(0.0, 0.5, 0.0)) -> None:
+    def __init__(
+        self, name: str, parameters: dict, twin=None, human_force_to_twin: bool = False, start_m=(0.0, 0.5, 0.0)
+    ) -> None:
         super().__init__(name)
         self.parameters = p = parameters
         self.url = twin.url if twin is not None else str(p["url"])
@@ -132,8 +157,10 @@ class SawyerComponent(Component):
         self.level = p["level"]
         self.origin = np.array([p[f"task_origin_{a}_m"] for a in AXES])
         self.k_xy, self.d_xy = float(p["stiffness_xy_N_per_m"]), float(p["damping_xy_N_s_per_m"])
-        self.workspace = (np.array([p[f"workspace_min_{a}_m"] for a in AXES]),
-                          np.array([p[f"workspace_max_{a}_m"] for a in AXES]))
+        self.workspace = (
+            np.array([p[f"workspace_min_{a}_m"] for a in AXES]),
+            np.array([p[f"workspace_max_{a}_m"] for a in AXES]),
+        )
         self.joint_speed_limits = float(p["joint_speed_fraction"]) * np.array(URDF_JOINT_SPEED_RAD_PER_S)
         self.start_m = tuple(float(v) for v in start_m)  # torque level: the posture is the IK of the start
         self.law = None
@@ -182,7 +209,9 @@ class SawyerComponent(Component):
         while (self._endpoint.msg is None or self._joints.msg is None) and time.monotonic() < end:
             time.sleep(0.005)
         if self._endpoint.msg is None or self._joints.msg is None:
-            raise ComponentError(self.name, None, f"no endpoint_state / joint_states from {self.url} within {timeout_s} s")
+            raise ComponentError(
+                self.name, None, f"no endpoint_state / joint_states from {self.url} within {timeout_s} s"
+            )
 
     def measured_state_rate_Hz(self, seconds: float = 0.5) -> float:
         """Joint-state messages per second over ``seconds`` (the loop rate the link carries)."""
@@ -204,15 +233,24 @@ class SawyerComponent(Component):
         rate = self.measured_state_rate_Hz()
         asked = float(self.parameters["rate_Hz"])
         if rate < self.RATE_MARGIN * asked:
-            raise ComponentError(self.name, None, f"level = 'torque' refused: the joint-state rate measured over "
-                                 f"{self.url} is {rate:.1f} Hz, below the asked rate_Hz = {asked:g} Hz")
+            raise ComponentError(
+                self.name,
+                None,
+                f"level = 'torque' refused: the joint-state rate measured over "
+                f"{self.url} is {rate:.1f} Hz, below the asked rate_Hz = {asked:g} Hz",
+            )
         from .torque_law import ImpedanceLaw
 
         p = self.parameters
-        dart = {"stiffness_xy_N_per_m": self.k_xy, "damping_xy_N_s_per_m": self.d_xy, "control_period_s": 1.0 / asked,
-                "stiffness_z_N_per_m": float(p["stiffness_z_N_per_m"]), "damping_z_N_s_per_m": float(p["damping_z_N_s_per_m"]),
-                **{f"task_origin_{a}_m": float(p[f"task_origin_{a}_m"]) for a in AXES},
-                **{f"start_{a}_m": v for a, v in zip(AXES, self.start_m)}}
+        dart = {
+            "stiffness_xy_N_per_m": self.k_xy,
+            "damping_xy_N_s_per_m": self.d_xy,
+            "control_period_s": 1.0 / asked,
+            "stiffness_z_N_per_m": float(p["stiffness_z_N_per_m"]),
+            "damping_z_N_s_per_m": float(p["damping_z_N_s_per_m"]),
+            **{f"task_origin_{a}_m": float(p[f"task_origin_{a}_m"]) for a in AXES},
+            **{f"start_{a}_m": v for a, v in zip(AXES, self.start_m)},
+        }
         try:
             self.law = ImpedanceLaw(dart)
         except ConfigError as exc:
@@ -333,11 +371,16 @@ class SawyerComponent(Component):
             self.ros = None
 
     def preflight(self) -> dict:
-        return {"device": f"Sawyer at {self.url} ({self.level} level)" + (" (twin)" if self.twin else ""),
-                "rate_Hz": round(self._joints.rate_Hz(), 1),
-                "limits": {"state_limit_s": self.parameters["state_limit_s"],
-                           "joint_speed_limits_rad_per_s": self.joint_speed_limits.round(3).tolist(),
-                           "max_waypoint_change_m": self.parameters["max_waypoint_change_m"],
-                           "workspace_task_frame_m": [self.workspace[0].tolist(), self.workspace[1].tolist()]},
-                "last_frame_age_s": round(time.monotonic() - self._endpoint.arrival_s, 4)
-                if self._endpoint.arrival_s else None}
+        return {
+            "device": f"Sawyer at {self.url} ({self.level} level)" + (" (twin)" if self.twin else ""),
+            "rate_Hz": round(self._joints.rate_Hz(), 1),
+            "limits": {
+                "state_limit_s": self.parameters["state_limit_s"],
+                "joint_speed_limits_rad_per_s": self.joint_speed_limits.round(3).tolist(),
+                "max_waypoint_change_m": self.parameters["max_waypoint_change_m"],
+                "workspace_task_frame_m": [self.workspace[0].tolist(), self.workspace[1].tolist()],
+            },
+            "last_frame_age_s": round(time.monotonic() - self._endpoint.arrival_s, 4)
+            if self._endpoint.arrival_s
+            else None,
+        }

@@ -68,8 +68,14 @@ class _Motion:
 
 
 class SawyerTwin:
-    def __init__(self, dart_parameters: dict | None = None, host: str = "127.0.0.1", port: int = 0,
-                 command_timeout_s: float = COMMAND_TIMEOUT_S, realtime: bool = True) -> None:
+    def __init__(
+        self,
+        dart_parameters: dict | None = None,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        command_timeout_s: float = COMMAND_TIMEOUT_S,
+        realtime: bool = True,
+    ) -> None:
         params = {"mode": "compliant", **(dart_parameters or {})}
         if params["mode"] != "compliant":
             raise ValueError("the twin runs the robot's interaction control: DART mode 'compliant'")
@@ -226,9 +232,13 @@ class SawyerTwin:
             force = self._force.copy()
             ref, ref_vel = self._ref.copy(), self._ref_vel.copy()
         r = self.robot
-        r.set_inputs({**{f"ref_pos_{a}_m": ref[i] for i, a in enumerate("xyz")},
-                      **{f"ref_vel_{a}_m_per_s": ref_vel[i] for i, a in enumerate("xyz")},
-                      **{f"ext_force_{a}_N": force[i] for i, a in enumerate("xyz")}})
+        r.set_inputs(
+            {
+                **{f"ref_pos_{a}_m": ref[i] for i, a in enumerate("xyz")},
+                **{f"ref_vel_{a}_m_per_s": ref_vel[i] for i, a in enumerate("xyz")},
+                **{f"ext_force_{a}_N": force[i] for i, a in enumerate("xyz")},
+            }
+        )
         r.do_step(t, self.h)
         out = r.get_outputs()
         with self._lock:
@@ -251,9 +261,16 @@ class SawyerTwin:
             return
         self._goals[gid] = {"status": status, "text": text}
         st = {"goal_id": {"stamp": M.stamp(), "id": gid}, "status": status, "text": text}
-        self._events.append((M.MOTION_ACTION + "/result", {
-            "header": M.header(), "status": st,
-            "result": {"result": ok, "errorId": "" if ok else text, "last_successful_waypoint": last}}))
+        self._events.append(
+            (
+                M.MOTION_ACTION + "/result",
+                {
+                    "header": M.header(),
+                    "status": st,
+                    "result": {"result": ok, "errorId": "" if ok else text, "last_successful_waypoint": last},
+                },
+            )
+        )
         self._goal_id = None
 
     def _queue_state(self) -> None:
@@ -264,12 +281,20 @@ class SawyerTwin:
         omega = self.robot.model.angular_jacobian(q).dot(dq)
         quat = Rotation.from_matrix(rot).as_quat()  # x, y, z, w
         tau = self._last_tau if self._raw is not None else self.robot.last_torque
-        js = {"header": M.header(self.steps), "name": list(JOINT_NAMES), "position": q.tolist(),
-              "velocity": dq.tolist(), "effort": np.asarray(tau).tolist()}
-        es = {"header": M.header(self.steps),
-              "pose": {"position": M.vec(base), "orientation": dict(zip("xyzw", map(float, quat)))},
-              "twist": {"linear": M.vec(vel), "angular": M.vec(omega)},
-              "wrench": {"force": M.vec(self._force), "torque": M.vec((0, 0, 0))}, "valid": True}
+        js = {
+            "header": M.header(self.steps),
+            "name": list(JOINT_NAMES),
+            "position": q.tolist(),
+            "velocity": dq.tolist(),
+            "effort": np.asarray(tau).tolist(),
+        }
+        es = {
+            "header": M.header(self.steps),
+            "pose": {"position": M.vec(base), "orientation": dict(zip("xyzw", map(float, quat)))},
+            "twist": {"linear": M.vec(vel), "angular": M.vec(omega)},
+            "wrench": {"force": M.vec(self._force), "torque": M.vec((0, 0, 0))},
+            "valid": True,
+        }
         with self._lock:
             self._events.append((M.JOINT_STATES, js))
             self._events.append((M.ENDPOINT_STATE, es))
@@ -321,9 +346,16 @@ class SawyerTwin:
                 items = list(self._goals.items())[-10:]
                 if self._goal_id is not None:
                     items.append((self._goal_id, {"status": M.ACTIVE, "text": ""}))
-            await self._send(M.MOTION_ACTION + "/status", {"header": M.header(), "status_list": [
-                {"goal_id": {"stamp": M.stamp(), "id": gid}, "status": g["status"], "text": g["text"]}
-                for gid, g in items]})
+            await self._send(
+                M.MOTION_ACTION + "/status",
+                {
+                    "header": M.header(),
+                    "status_list": [
+                        {"goal_id": {"stamp": M.stamp(), "id": gid}, "status": g["status"], "text": g["text"]}
+                        for gid, g in items
+                    ],
+                },
+            )
             await asyncio.sleep(1.0 / STATUS_RATE_HZ)
 
     async def _client(self, ws) -> None:
@@ -359,8 +391,17 @@ class SawyerTwin:
             else:
                 ok = False
                 values = f"the twin offers no service {op.get('service')!r}"
-            await ws.send(json.dumps({"op": "service_response", "service": op.get("service"),
-                                      "id": op.get("id"), "values": values, "result": ok}))
+            await ws.send(
+                json.dumps(
+                    {
+                        "op": "service_response",
+                        "service": op.get("service"),
+                        "id": op.get("id"),
+                        "values": values,
+                        "result": ok,
+                    }
+                )
+            )
 
     def _on_publish(self, topic: str, msg: dict) -> None:
         now = time.monotonic()
@@ -368,16 +409,23 @@ class SawyerTwin:
             with self._lock:
                 self._force = np.array(M.unvec(msg))
         elif topic == M.INTERACTION_COMMAND:
-            ok = (msg.get("interaction_control_active", False)
-                  and math.isclose(msg["K_impedance"][0], self.k_xy) and math.isclose(msg["K_impedance"][1], self.k_xy)
-                  and math.isclose(msg["D_impedance"][0], self.d_xy) and math.isclose(msg["D_impedance"][1], self.d_xy)
-                  and msg["max_impedance"][2])
+            ok = (
+                msg.get("interaction_control_active", False)
+                and math.isclose(msg["K_impedance"][0], self.k_xy)
+                and math.isclose(msg["K_impedance"][1], self.k_xy)
+                and math.isclose(msg["D_impedance"][0], self.d_xy)
+                and math.isclose(msg["D_impedance"][1], self.d_xy)
+                and msg["max_impedance"][2]
+            )
             with self._lock:
                 if ok:
                     self._last_heartbeat = now
                 if ok != self._interaction_ok or not ok:
-                    self._record("interaction" if ok else "interaction_rejected",
-                                 K=msg.get("K_impedance"), D=msg.get("D_impedance"))
+                    self._record(
+                        "interaction" if ok else "interaction_rejected",
+                        K=msg.get("K_impedance"),
+                        D=msg.get("D_impedance"),
+                    )
                 self._interaction_ok = ok
         elif topic == M.MOTION_ACTION + "/goal":
             self._on_goal(msg)

@@ -49,6 +49,10 @@ class ImpedanceLaw:
         a_o = self.ko[0] * self._orientation_error(self.rot0, m.hand_rotation(q)) - self.ko[1] * twist[3:]
         x = self.kn[0] * (self.q0 - q) - self.kn[1] * dq
         djdq = (m.jacobian(q + EPS_S * dq) - jac) @ dq / EPS_S
-        tau = (jac.T @ np.linalg.solve(a, np.concatenate((a_p, a_o)) - djdq - jac @ x)
-               + mass @ x + m.coriolis(q, dq) + m.gravity(q))
+        tau = (
+            jac.T @ np.linalg.solve(a, np.concatenate((a_p, a_o)) - djdq - jac @ x)
+            + mass @ x
+            + m.coriolis(q, dq)
+            + m.gravity(q)
+        )
         return np.clip(tau, -self.limits, self.limits)

@@ -71,8 +71,9 @@ def bias_correct(m: np.ndarray, v: np.ndarray, beta1: float, beta2: float, t: in
     return m / (1.0 - beta1**t), v / (1.0 - beta2**t)
 
 
-def adam_displacement(m_hat: np.ndarray, v_hat: np.ndarray, alpha: float, epsilon: float,
-                      placement: str = "outside") -> np.ndarray:
+def adam_displacement(
+    m_hat: np.ndarray, v_hat: np.ndarray, alpha: float, epsilon: float, placement: str = "outside"
+) -> np.ndarray:
     """Eq. 11 per axis: alpha m_hat / (sqrt(v_hat) + eps), or / sqrt(v_hat + eps) (Alg. 1 l. 23)."""
     if placement == "outside":
         return alpha * m_hat / (np.sqrt(v_hat) + epsilon)

@@ -78,8 +78,9 @@ class WaypointMethod:
         if self.adam is not None:
             self.adam.begin_iteration(self.iteration)
         p = self.params
-        self.walker = WaypointWalker(self.waypoints, self.adam, p.threshold_N, p.replan_radius_m,
-                                     p.max_replans_per_segment)
+        self.walker = WaypointWalker(
+            self.waypoints, self.adam, p.threshold_N, p.replan_radius_m, p.max_replans_per_segment
+        )
         return self.waypoints.copy()
 
     def start(self, force: np.ndarray) -> Decision:
@@ -100,8 +101,16 @@ class WaypointMethod:
             self.adam.end_iteration()
         forces = w.forces(self.params.ilc_force_sample)
         nxt = self._next_waypoints(w.waypoints_star, forces)
-        summary = IterationSummary(self.iteration, w.waypoints, w.waypoints_star.copy(), forces,
-                                   w.force_function_N, w.waypoints_added, w.waypoints_moved, nxt.copy())
+        summary = IterationSummary(
+            self.iteration,
+            w.waypoints,
+            w.waypoints_star.copy(),
+            forces,
+            w.force_function_N,
+            w.waypoints_added,
+            w.waypoints_moved,
+            nxt.copy(),
+        )
         self.waypoints = nxt
         return summary
 

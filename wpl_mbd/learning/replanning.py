@@ -38,8 +38,14 @@ FORCE_SAMPLES = ("arrival", "trigger")
 class WaypointWalker:
     """One iteration's traversal of the waypoints W_t (N, d), optionally with Adam re-planning."""
 
-    def __init__(self, waypoints: np.ndarray, adam: AdamWaypointOptimiser | None, threshold_N: float,
-                 replan_radius_m: float, max_replans_per_segment: int) -> None:
+    def __init__(
+        self,
+        waypoints: np.ndarray,
+        adam: AdamWaypointOptimiser | None,
+        threshold_N: float,
+        replan_radius_m: float,
+        max_replans_per_segment: int,
+    ) -> None:
         waypoints = np.array(waypoints, dtype=float)
         if waypoints.ndim != 2 or waypoints.shape[0] < 2:
             raise LearningError(f"waypoints must have shape (N >= 2, d), got {waypoints.shape}")

@@ -9,10 +9,18 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-STYLES = {"proposed": dict(marker="o", ls="-"), "adam": dict(marker="s", ls="--", ms=8, mfc="none"),
-          "ilc": dict(marker="^", ls="-."), "none": dict(marker="x", ls=":")}  # overlapping curves stay visible
-TITLES = {"proposed": "Proposed (Adam + ILC)", "adam": "Adam path optimisation [17]",
-          "ilc": "Spatial ILC [14]", "none": "No learning (impedance only)"}
+STYLES = {
+    "proposed": dict(marker="o", ls="-"),
+    "adam": dict(marker="s", ls="--", ms=8, mfc="none"),
+    "ilc": dict(marker="^", ls="-."),
+    "none": dict(marker="x", ls=":"),
+}  # overlapping curves stay visible
+TITLES = {
+    "proposed": "Proposed (Adam + ILC)",
+    "adam": "Adam path optimisation [17]",
+    "ilc": "Spatial ILC [14]",
+    "none": "No learning (impedance only)",
+}
 
 
 def _iteration_samples(run, iteration: int):
@@ -51,8 +59,12 @@ def fig5a_force_function(metrics: dict, out: Path, methods=("adam", "ilc", "prop
     ax = fig.subplots()
     for name in methods:
         rows = metrics[name]["iterations"]
-        ax.plot([r["iteration"] for r in rows], [r["force_function"] for r in rows], label=TITLES[name],
-                **STYLES.get(name, {}))
+        ax.plot(
+            [r["iteration"] for r in rows],
+            [r["force_function"] for r in rows],
+            label=TITLES[name],
+            **STYLES.get(name, {}),
+        )
     ax.set_xlabel("iteration")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(r"force function $\varepsilon_t$ (N)")
@@ -93,8 +105,14 @@ def fig8_force_over_time(run, out: Path, label: str = "") -> Path:
     ax.plot(t, np.where(learning, force, np.nan), lw=0.6, color="C0", label="iteration")
     for rec_it in run.records:
         ax.axvspan(rec_it.t_start_s, rec_it.t_end_s, color=f"C{rec_it.summary.iteration % 10}", alpha=0.08)
-        ax.text(0.5 * (rec_it.t_start_s + rec_it.t_end_s), ax.get_ylim()[1] * 0.95 if len(force) else 1.0,
-                f"{rec_it.summary.iteration}", ha="center", va="top", fontsize=8)
+        ax.text(
+            0.5 * (rec_it.t_start_s + rec_it.t_end_s),
+            ax.get_ylim()[1] * 0.95 if len(force) else 1.0,
+            f"{rec_it.summary.iteration}",
+            ha="center",
+            va="top",
+            fontsize=8,
+        )
     ax.set_xlabel("time (s)")
     ax.set_ylabel("|F_h| measured (N)")
     ax.set_title(f"Interaction force {label}".strip())
@@ -109,8 +127,11 @@ def fig9_per_iteration(metrics_by_label: dict[str, list[dict]], out: Path) -> Pa
     """Fig. 9 a-c: mean path error, maximum force and force function per iteration, per run."""
     fig = Figure(figsize=(11, 3.2))
     axes = fig.subplots(1, 3)
-    keys = (("mean_path_error_m", "(a) mean path error (m)"), ("max_force_N", "(b) max interaction force (N)"),
-            ("force_function", r"(c) force function $\varepsilon_t$ (N)"))
+    keys = (
+        ("mean_path_error_m", "(a) mean path error (m)"),
+        ("max_force_N", "(b) max interaction force (N)"),
+        ("force_function", r"(c) force function $\varepsilon_t$ (N)"),
+    )
     for ax, (key, title) in zip(axes, keys):
         for label, rows in metrics_by_label.items():
             ax.plot([r["iteration"] for r in rows], [r[key] for r in rows], "o-", label=label)

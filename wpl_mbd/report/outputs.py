@@ -31,8 +31,10 @@ def run_note(status: str | None) -> dict | None:
         return None
     note = {"status": status, "unfinished": status == "running"}
     if status == "running":
-        note["note"] = ("the run did not finish (its process ended while running: killed or crashed); "
-                        "these metrics cover the samples and iterations recorded up to its last flush")
+        note["note"] = (
+            "the run did not finish (its process ended while running: killed or crashed); "
+            "these metrics cover the samples and iterations recorded up to its last flush"
+        )
     return note
 
 
@@ -67,5 +69,7 @@ def unfinished_banner(status: str | None) -> str:
     """A first line for tables of a run that did not finish ("" otherwise)."""
     if status != "running":
         return ""
-    return ("> **Unfinished run**: its process ended while running (killed or crashed); the figures below cover "
-            "what was recorded up to its last flush.\n\n")
+    return (
+        "> **Unfinished run**: its process ended while running (killed or crashed); the figures below cover "
+        "what was recorded up to its last flush.\n\n"
+    )

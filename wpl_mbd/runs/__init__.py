@@ -16,7 +16,7 @@ The API a command needs::
 ``RunFolder`` (:mod:`.folder`) alone checks and locks a folder; ``rebuild(folder)`` rebuilds
 its results; ``interrupts_as_exceptions`` / ``deferred_interrupts`` (:mod:`.signals`) handle
 SIGINT and SIGTERM. The low modules (atomic, stream, folder, manifest, signals, recording) import
-nothing above ``wpl_mbd.build``; ``session`` and ``results`` write results with ``wpl_mbd.report``.
+nothing above ``wpl_mbd.assembly``; ``session`` and ``results`` write results with ``wpl_mbd.report``.
 """
 
 from .atomic import write_json, write_text
@@ -26,16 +26,29 @@ from .recording import MethodRecording
 from .signals import Interrupted, deferred_interrupts, interrupts_as_exceptions
 from .stream import TimeseriesWriter, read_timeseries
 
-__all__ = ["Interrupted", "Manifest", "MethodRecording", "RunFolder", "RunSession", "TimeseriesWriter",
-           "deferred_interrupts", "interrupts_as_exceptions", "read_timeseries", "rebuild", "write_json",
-           "write_text"]
+__all__ = [
+    "Interrupted",
+    "Manifest",
+    "MethodRecording",
+    "RunFolder",
+    "RunSession",
+    "TimeseriesWriter",
+    "deferred_interrupts",
+    "interrupts_as_exceptions",
+    "read_timeseries",
+    "rebuild",
+    "write_json",
+    "write_text",
+]
 
 
 def __getattr__(name: str):  # the two modules that sit above wpl_mbd.report load on first use
     if name == "RunSession":
         from .session import RunSession
+
         return RunSession
     if name == "rebuild":
         from .results import rebuild
+
         return rebuild
     raise AttributeError(name)

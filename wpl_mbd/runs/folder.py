@@ -25,8 +25,20 @@ from ..errors import OutputError
 LOCK = ".wpl-mbd.lock"
 MANIFEST = "run.json"
 #: Names a wpl-mbd run writes into its folder (a folder holding only these is a run folder).
-RUN_FILES = (MANIFEST, LOCK, "metrics.json", "timeseries*.csv", "timeseries*.csv.unflushed", "iterations-*.jsonl", "fig*.png", "comparison.md",
-             "table2-periods.md", "users.md", "user-*", ".*.tmp*")
+RUN_FILES = (
+    MANIFEST,
+    LOCK,
+    "metrics.json",
+    "timeseries*.csv",
+    "timeseries*.csv.unflushed",
+    "iterations-*.jsonl",
+    "fig*.png",
+    "comparison.md",
+    "table2-periods.md",
+    "users.md",
+    "user-*",
+    ".*.tmp*",
+)
 
 
 def is_run_file(name: str) -> bool:
@@ -49,8 +61,15 @@ class RunFolder:
 
     # ------------------------------------------------------------------ claiming
     @classmethod
-    def claim(cls, path: str | os.PathLike, command: list[str], *, overwrite: bool = False,
-              replace_previous: bool = False, estimate_bytes: int = 0) -> "RunFolder":
+    def claim(
+        cls,
+        path: str | os.PathLike,
+        command: list[str],
+        *,
+        overwrite: bool = False,
+        replace_previous: bool = False,
+        estimate_bytes: int = 0,
+    ) -> RunFolder:
         """Check and lock ``path`` for a run of ``command``; raises OutputError (one line) when it cannot be used."""
         path = Path(path)
         if path.exists() and not path.is_dir():
@@ -69,12 +88,17 @@ class RunFolder:
         return folder
 
     @classmethod
-    def lock_existing(cls, path: str | os.PathLike, command: list[str]) -> "RunFolder":
+    def lock_existing(cls, path: str | os.PathLike, command: list[str]) -> RunFolder:
         """Lock an existing run folder (to rebuild its results); refused while its run is alive."""
         path = Path(path)
         if not (path / MANIFEST).is_file():
-            what = "no such folder" if not path.exists() else "not a folder" if not path.is_dir() else \
-                f"no {MANIFEST} in it"
+            what = (
+                "no such folder"
+                if not path.exists()
+                else "not a folder"
+                if not path.is_dir()
+                else f"no {MANIFEST} in it"
+            )
             raise OutputError(f"{path}: not a wpl-mbd run folder ({what})")
         return cls(path, cls._lock(path, command))
 
@@ -85,16 +109,19 @@ class RunFolder:
             try:
                 fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             except OSError as exc:
-                raise OutputError(f"output folder {path} is not writable: cannot create {LOCK}: "
-                                  f"{exc.strerror or exc}") from exc
+                raise OutputError(
+                    f"output folder {path} is not writable: cannot create {LOCK}: {exc.strerror or exc}"
+                ) from exc
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
                 holder = _read_holder(fd)
                 os.close(fd)
                 if exc.errno in (errno.EWOULDBLOCK, errno.EACCES):
-                    raise OutputError(f"output folder {path} is in use by another run: {holder}; wait for it to "
-                                      f"end or choose another --out") from None
+                    raise OutputError(
+                        f"output folder {path} is in use by another run: {holder}; wait for it to "
+                        f"end or choose another --out"
+                    ) from None
                 raise OutputError(f"cannot lock output folder {path}: {exc.strerror or exc}") from exc
             try:
                 same = os.fstat(fd).st_ino == os.stat(lock).st_ino
@@ -116,9 +143,11 @@ class RunFolder:
     def _check_room(self, estimate_bytes: int) -> None:
         free = shutil.disk_usage(self.path).free
         if estimate_bytes > free:
-            raise OutputError(f"output folder {self.path}: the run may write up to {_size(estimate_bytes)} "
-                              f"(estimate) but only {_size(free)} are free on its disk; free some space or "
-                              f"choose another --out")
+            raise OutputError(
+                f"output folder {self.path}: the run may write up to {_size(estimate_bytes)} "
+                f"(estimate) but only {_size(free)} are free on its disk; free some space or "
+                f"choose another --out"
+            )
 
     def _check_contents(self, overwrite: bool, replace_previous: bool) -> None:
         entries = sorted(e for e in os.listdir(self.path) if e != LOCK)
@@ -134,16 +163,21 @@ class RunFolder:
                     else:
                         target.unlink()
                 except OSError as exc:
-                    raise OutputError(f"cannot clear output folder {self.path}: {entry}: "
-                                      f"{exc.strerror or exc}") from exc
+                    raise OutputError(
+                        f"cannot clear output folder {self.path}: {entry}: {exc.strerror or exc}"
+                    ) from exc
             self.replaced = entries
             return
         shown = ", ".join(entries[:3]) + (f" and {len(entries) - 3} more" if len(entries) > 3 else "")
         if not ours:
-            raise OutputError(f"output folder {self.path} holds files that are not a wpl-mbd run's ({shown}); "
-                              f"wpl-mbd does not delete them, even with --overwrite: choose another --out")
-        raise OutputError(f"output folder {self.path} holds another run's files ({previous_run(self.path)}; "
-                          f"{shown}); --overwrite clears it first, or choose another --out")
+            raise OutputError(
+                f"output folder {self.path} holds files that are not a wpl-mbd run's ({shown}); "
+                f"wpl-mbd does not delete them, even with --overwrite: choose another --out"
+            )
+        raise OutputError(
+            f"output folder {self.path} holds another run's files ({previous_run(self.path)}; "
+            f"{shown}); --overwrite clears it first, or choose another --out"
+        )
 
     # ------------------------------------------------------------------ use
     def file(self, name: str) -> Path:
@@ -160,7 +194,7 @@ class RunFolder:
         os.close(self._fd)
         self._fd = None
 
-    def __enter__(self) -> "RunFolder":
+    def __enter__(self) -> RunFolder:
         return self
 
     def __exit__(self, *exc) -> None:

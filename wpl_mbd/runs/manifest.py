@@ -76,23 +76,39 @@ class Manifest:
         self.path, self.data = Path(folder) / MANIFEST, data
 
     @classmethod
-    def start(cls, folder: str | os.PathLike, command: list[str], kind: str, config: dict,
-              inputs: list[str | os.PathLike] = ()) -> "Manifest":
+    def start(
+        cls,
+        folder: str | os.PathLike,
+        command: list[str],
+        kind: str,
+        config: dict,
+        inputs: list[str | os.PathLike] = (),
+    ) -> Manifest:
         """Write run.json with status ``running``."""
         config = json_safe(config)
         data = {
-            "format": FORMAT, "command": list(command), "cwd": os.getcwd(), "pid": os.getpid(),
-            "kind": kind, "status": "running", "error": None, "started_utc": _now(), "ended_utc": None,
-            "config": config, "config_sha256": config_hash(config),
+            "format": FORMAT,
+            "command": list(command),
+            "cwd": os.getcwd(),
+            "pid": os.getpid(),
+            "kind": kind,
+            "status": "running",
+            "error": None,
+            "started_utc": _now(),
+            "ended_utc": None,
+            "config": config,
+            "config_sha256": config_hash(config),
             "inputs": {str(Path(p).resolve()): file_hash(p) for p in inputs},
-            "versions": versions(), "executable": sys.executable, "methods": {},
+            "versions": versions(),
+            "executable": sys.executable,
+            "methods": {},
         }
         manifest = cls(Path(folder), data)
         manifest.save()
         return manifest
 
     @classmethod
-    def read(cls, folder: str | os.PathLike) -> "Manifest":
+    def read(cls, folder: str | os.PathLike) -> Manifest:
         path = Path(folder) / MANIFEST
         return cls(Path(folder), json.loads(path.read_text(encoding="utf-8")))
 

@@ -3,7 +3,7 @@
 ``timeseries-<method>.csv``: every recorded sample (``wpl_mbd.runs.stream.TimeseriesWriter``);
 ``iterations-<method>.jsonl``: one line per finished iteration (the learner's summary and the
 iteration's time span), written at the iteration boundary together with a flush of the time
-series. ``load_method_run`` turns both back into a :class:`~wpl_mbd.build.MethodRun`.
+series. ``load_method_run`` turns both back into a :class:`~wpl_mbd.assembly.MethodRun`.
 """
 
 from __future__ import annotations
@@ -28,17 +28,31 @@ def iterations_name(method: str) -> str:
 
 def record_to_json(record: IterationRecord) -> dict:
     s = record.summary
-    return {"iteration": int(s.iteration), "t_start_s": float(record.t_start_s), "t_end_s": float(record.t_end_s),
-            "force_function_N": float(s.force_function_N), "waypoints_added": int(s.waypoints_added),
-            "waypoints_moved": int(s.waypoints_moved), "waypoints": np.asarray(s.waypoints).tolist(),
-            "waypoints_star": np.asarray(s.waypoints_star).tolist(), "forces": np.asarray(s.forces).tolist(),
-            "next_waypoints": np.asarray(s.next_waypoints).tolist()}
+    return {
+        "iteration": int(s.iteration),
+        "t_start_s": float(record.t_start_s),
+        "t_end_s": float(record.t_end_s),
+        "force_function_N": float(s.force_function_N),
+        "waypoints_added": int(s.waypoints_added),
+        "waypoints_moved": int(s.waypoints_moved),
+        "waypoints": np.asarray(s.waypoints).tolist(),
+        "waypoints_star": np.asarray(s.waypoints_star).tolist(),
+        "forces": np.asarray(s.forces).tolist(),
+        "next_waypoints": np.asarray(s.next_waypoints).tolist(),
+    }
 
 
 def record_from_json(d: dict) -> IterationRecord:
-    summary = IterationSummary(d["iteration"], np.array(d["waypoints"]), np.array(d["waypoints_star"]),
-                               np.array(d["forces"]), d["force_function_N"], d["waypoints_added"],
-                               d["waypoints_moved"], np.array(d["next_waypoints"]))
+    summary = IterationSummary(
+        d["iteration"],
+        np.array(d["waypoints"]),
+        np.array(d["waypoints_star"]),
+        np.array(d["forces"]),
+        d["force_function_N"],
+        d["waypoints_added"],
+        d["waypoints_moved"],
+        np.array(d["next_waypoints"]),
+    )
     return IterationRecord(summary, d["t_start_s"], d["t_end_s"])
 
 
@@ -60,8 +74,11 @@ class MethodRecording:
         self._writer = TimeseriesWriter(self.folder / timeseries_name(self.method), recorder.columns)
         recorder.stream_to(self._writer)
         self._recorder = recorder
-        entry = {"timeseries": timeseries_name(self.method), "force_columns": list(force_columns),
-                 "position_columns": list(position_columns)}
+        entry = {
+            "timeseries": timeseries_name(self.method),
+            "force_columns": list(force_columns),
+            "position_columns": list(position_columns),
+        }
         if self.method:
             self._iterations = JsonLines(self.folder / iterations_name(self.method))
             entry["iterations"] = iterations_name(self.method)
@@ -96,15 +113,22 @@ class MethodRecording:
 
 def load_method_run(folder: str | Path, method: str | None, entry: dict):
     """The MethodRun recorded in ``folder`` for ``method`` (rows up to the last flush)."""
-    from ..build.run import MethodRun
+    from ..assembly.run import MethodRun
     from ..cosim.recorder import Recorder
 
     folder = Path(folder)
     columns, rows = read_timeseries(folder / entry["timeseries"])
-    records = [record_from_json(d) for d in read_json_lines(folder / entry["iterations"])] \
-        if entry.get("iterations") else []
-    run = MethodRun(method or "none", Recorder.from_array(columns, rows), records, int(entry.get("steps") or len(rows)),
-                    entry.get("error"), tuple(entry.get("force_columns") or ()))
+    records = (
+        [record_from_json(d) for d in read_json_lines(folder / entry["iterations"])] if entry.get("iterations") else []
+    )
+    run = MethodRun(
+        method or "none",
+        Recorder.from_array(columns, rows),
+        records,
+        int(entry.get("steps") or len(rows)),
+        entry.get("error"),
+        tuple(entry.get("force_columns") or ()),
+    )
     if entry.get("position_columns"):
         run.position_columns = tuple(entry["position_columns"])
     return run

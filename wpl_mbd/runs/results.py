@@ -19,8 +19,11 @@ def load_runs(folder: str | Path, manifest: Manifest | None = None) -> dict:
     """The MethodRun of every method recorded in ``folder`` (kind ``signals``: one, named "none")."""
     manifest = manifest or Manifest.read(folder)
     signals = manifest.data["kind"] == "signals"
-    return {name: load_method_run(folder, None if signals else name, entry)
-            for name, entry in manifest.data["methods"].items() if "timeseries" in entry}
+    return {
+        name: load_method_run(folder, None if signals else name, entry)
+        for name, entry in manifest.data["methods"].items()
+        if "timeseries" in entry
+    }
 
 
 def _scenario(config: dict):
@@ -33,9 +36,8 @@ def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
     """Write metrics.json, figures and tables of ``folder`` from its files; the metrics per method.
 
     ``status`` is the run's (default: run.json's); ``running`` marks the outputs unfinished."""
-    from ..reproduce import method_metrics, write_results
     from ..report.experiment import write_system_results
-
+    from ..reproduce import method_metrics, write_results
     from .stream import recover_unflushed
 
     folder = Path(folder)
@@ -56,9 +58,10 @@ def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
         return write_results(_scenario(config), runs, folder, timeseries=False, status=status)
     if kind == "system":
         scenario = _scenario(config)
-        (method, run), = runs.items()
+        ((method, run),) = runs.items()
         metrics = method_metrics(scenario, run)
-        write_system_results(config["system"]["system"]["name"], run, metrics, scenario.path.geometry(), folder, status,
-                             timeseries=False)
+        write_system_results(
+            config["system"]["system"]["name"], run, metrics, scenario.path.geometry(), folder, status, timeseries=False
+        )
         return {method: metrics}
     return {}  # signals: the time series is the result

@@ -32,14 +32,27 @@ class RunSession:
         self._watchdog = None
 
     @classmethod
-    def open(cls, out: str | Path, command: list[str], kind: str, config: dict, *, inputs=(),
-             overwrite: bool = False, replace_previous: bool = False, estimate_bytes: int = 0) -> "RunSession":
-        folder = RunFolder.claim(out, command, overwrite=overwrite, replace_previous=replace_previous,
-                                 estimate_bytes=estimate_bytes)
+    def open(
+        cls,
+        out: str | Path,
+        command: list[str],
+        kind: str,
+        config: dict,
+        *,
+        inputs=(),
+        overwrite: bool = False,
+        replace_previous: bool = False,
+        estimate_bytes: int = 0,
+    ) -> RunSession:
+        folder = RunFolder.claim(
+            out, command, overwrite=overwrite, replace_previous=replace_previous, estimate_bytes=estimate_bytes
+        )
         try:
             if folder.replaced:
-                print(f"wpl-mbd: cleared {folder.path} ({len(folder.replaced)} entries of the previous run)",
-                      file=sys.stderr)
+                print(
+                    f"wpl-mbd: cleared {folder.path} ({len(folder.replaced)} entries of the previous run)",
+                    file=sys.stderr,
+                )
             manifest = Manifest.start(folder.path, command, kind, config, inputs)
         except BaseException:
             folder.release()
@@ -86,8 +99,10 @@ class RunSession:
 
     def _stuck(self, signal_name: str) -> None:
         """A signal the main thread cannot take (stuck in a component's native call): keep what we can."""
-        error = (f"interrupted ({signal_name}) while a component's call did not return (stuck in native code); "
-                 f"the results were not written: `wpl-mbd report {self.path}` rebuilds them from the record")
+        error = (
+            f"interrupted ({signal_name}) while a component's call did not return (stuck in native code); "
+            f"the results were not written: `wpl-mbd report {self.path}` rebuilds them from the record"
+        )
         print(f"wpl-mbd: {error}", file=sys.stderr, flush=True)
         for recording in self._recordings:
             try:
@@ -100,7 +115,7 @@ class RunSession:
             pass
         self.folder.release()
 
-    def __enter__(self) -> "RunSession":
+    def __enter__(self) -> RunSession:
         self._watchdog = self._stack.enter_context(interrupts_as_exceptions(on_stuck=self._stuck))
         return self
 
@@ -111,7 +126,7 @@ class RunSession:
         self._closed = True
         try:
             if exc is not None:
-                from ..build.run import failure_text  # imported here: runs stays importable without the builder
+                from ..assembly.run import failure_text  # imported here: runs stays importable without the builder
 
                 text = failure_text(exc)
                 with deferred_interrupts():

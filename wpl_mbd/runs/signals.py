@@ -57,6 +57,7 @@ def interrupts_as_exceptions(on_stuck=None, grace_s: float = GRACE_S):
     """SIGINT and SIGTERM raise Interrupted in the main thread; with ``on_stuck``, a watchdog ends
     a process whose main thread does not get to the handler within ``grace_s``. Yields an Event:
     ``clear()`` it to disarm the watchdog (e.g. for the final write, where signals are deferred)."""
+
     def raise_it(signum, frame):
         _handled[0] += 1
         if _critical[0]:
@@ -137,8 +138,11 @@ def deferred_interrupts(what: str = "the results"):
         _handled[0] += 1
         name = signal.Signals(signum).name
         if not held:
-            print(f"wpl-mbd: {name} received while writing {what}: it takes effect once the write is done",
-                  file=sys.stderr, flush=True)
+            print(
+                f"wpl-mbd: {name} received while writing {what}: it takes effect once the write is done",
+                file=sys.stderr,
+                flush=True,
+            )
         held.append(name)
 
     with _handlers(note):

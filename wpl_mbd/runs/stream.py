@@ -38,8 +38,9 @@ def unflushed_path(path: str | os.PathLike) -> Path:
 class TimeseriesWriter:
     """Rows of floats (the first column is ``time_s``) appended to a CSV file as the run goes."""
 
-    def __init__(self, path: str | os.PathLike, columns: list[str], flush_s: float = FLUSH_S,
-                 max_rows: int = MAX_ROWS) -> None:
+    def __init__(
+        self, path: str | os.PathLike, columns: list[str], flush_s: float = FLUSH_S, max_rows: int = MAX_ROWS
+    ) -> None:
         self.path, self.columns = Path(path), list(columns)
         self.flush_s, self.max_rows = float(flush_s), int(max_rows)
         self.rows = 0  # rows written to the file so far
@@ -61,8 +62,10 @@ class TimeseriesWriter:
             try:
                 os.write(self._tail, np.asarray(row, dtype=np.float64).tobytes())
             except OSError as exc:
-                self._failed = OutputError(f"cannot write {unflushed_path(self.path)}: {exc.strerror or exc} "
-                                           f"({self.rows} rows were written before)")
+                self._failed = OutputError(
+                    f"cannot write {unflushed_path(self.path)}: {exc.strerror or exc} "
+                    f"({self.rows} rows were written before)"
+                )
                 raise self._failed from exc
         if len(self._buffer) >= self.max_rows or time.monotonic() - self._last >= self.flush_s:
             self.flush()
@@ -82,8 +85,9 @@ class TimeseriesWriter:
                 self._fh.flush()
                 os.ftruncate(self._tail, 0)  # those rows are in the CSV now (a crash in between: read dedups)
             except OSError as exc:
-                self._failed = OutputError(f"cannot write {self.path}: {exc.strerror or exc} "
-                                           f"({self.rows} rows were written before)")
+                self._failed = OutputError(
+                    f"cannot write {self.path}: {exc.strerror or exc} ({self.rows} rows were written before)"
+                )
                 raise self._failed from exc
             self.rows += len(rows)
 
@@ -120,8 +124,9 @@ def _csv_lines(array: np.ndarray) -> bytes:
     import pyarrow as pa
     import pyarrow.csv as pc
 
-    table = pa.Table.from_arrays([pa.array(array[:, i]) for i in range(array.shape[1])],
-                                 names=[str(i) for i in range(array.shape[1])])
+    table = pa.Table.from_arrays(
+        [pa.array(array[:, i]) for i in range(array.shape[1])], names=[str(i) for i in range(array.shape[1])]
+    )
     out = io.BytesIO()
     pc.write_csv(table, out, pc.WriteOptions(include_header=False))
     return out.getvalue()
@@ -134,7 +139,7 @@ def _unflushed_rows(path: Path, columns: int, after_s: float | None) -> np.ndarr
         return np.empty((0, columns))
     raw = tail.read_bytes()
     n = len(raw) // (8 * columns)
-    rows = np.frombuffer(raw[:n * 8 * columns], dtype=np.float64).reshape(n, columns)
+    rows = np.frombuffer(raw[: n * 8 * columns], dtype=np.float64).reshape(n, columns)
     return rows if after_s is None else rows[rows[:, 0] > after_s]
 
 
@@ -177,13 +182,16 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     end = data.rfind(b"\n")
     if end < 0:
         raise OutputError(f"{path}: no header line (an empty or torn time series)")
-    header, _, body = data[:end + 1].partition(b"\n")
+    header, _, body = data[: end + 1].partition(b"\n")
     columns = header.decode().split(",")
     if not body:
         return columns, np.empty((0, len(columns)))
     try:
-        table = pc.read_csv(io.BytesIO(body), read_options=pc.ReadOptions(column_names=columns),
-                            convert_options=pc.ConvertOptions(column_types={c: pa.float64() for c in columns}))
+        table = pc.read_csv(
+            io.BytesIO(body),
+            read_options=pc.ReadOptions(column_names=columns),
+            convert_options=pc.ConvertOptions(column_types={c: pa.float64() for c in columns}),
+        )
     except pa.ArrowInvalid as exc:
         raise OutputError(f"{path}: not a wpl-mbd time series: {exc}") from exc
     array = np.column_stack([table.column(i).to_numpy(zero_copy_only=False) for i in range(len(columns))])
@@ -224,4 +232,4 @@ def read_json_lines(path: str | os.PathLike) -> list:
     if not path.is_file():
         return []
     data = path.read_text(encoding="utf-8")
-    return [json.loads(line) for line in data[:data.rfind("\n") + 1].splitlines() if line.strip()]
+    return [json.loads(line) for line in data[: data.rfind("\n") + 1].splitlines() if line.strip()]

@@ -23,8 +23,9 @@ def apply_swaps(spec, swap_specs: dict[str, dict], file: str):
         base = components[comp]
         if raw["remove"]:
             del components[comp]
-            connections = [c for c in connections
-                           if c.src.partition(".")[0] != comp and c.dst.partition(".")[0] != comp]
+            connections = [
+                c for c in connections if c.src.partition(".")[0] != comp and c.dst.partition(".")[0] != comp
+            ]
         elif raw["kind"] is not None:
             components[comp] = ComponentCfg(kind=raw["kind"], model=raw["model"], parameters=raw["parameters"] or {})
         elif raw["parameters"] is not None:
@@ -33,8 +34,12 @@ def apply_swaps(spec, swap_specs: dict[str, dict], file: str):
             src, _, dst = (p.strip() for p in text.partition("->"))
             kept = [c for c in connections if not (c.src == src and c.dst == dst)]
             if len(kept) == len(connections):
-                raise ConfigError(file, f"{where}.drop_connections", text,
-                                  "no such connection in the system file (write it as its 'from -> to')")
+                raise ConfigError(
+                    file,
+                    f"{where}.drop_connections",
+                    text,
+                    "no such connection in the system file (write it as its 'from -> to')",
+                )
             connections = kept
         connections += [ConnectionCfg.model_validate(c) for c in raw["add_connections"]]
     data = spec.model_dump(by_alias=True)
@@ -53,9 +58,13 @@ def apply_scenario_overrides(scenario, overrides: dict[str, object], file: str):
     for ref, value in overrides.items():
         section, _, key = ref.partition(".")
         if section not in data or not isinstance(data[section], dict):
-            raise ConfigError(file, f"scenario.{ref}", value, f"no scenario section '{section}'; sections: {sorted(data)}")
+            raise ConfigError(
+                file, f"scenario.{ref}", value, f"no scenario section '{section}'; sections: {sorted(data)}"
+            )
         if key not in data[section]:
-            raise ConfigError(file, f"scenario.{ref}", value, f"no key '{key}' in [{section}]; keys: {sorted(data[section])}")
+            raise ConfigError(
+                file, f"scenario.{ref}", value, f"no key '{key}' in [{section}]; keys: {sorted(data[section])}"
+            )
         data[section][key] = value
     try:
         return validate(type(scenario), data, file)
@@ -65,7 +74,7 @@ def apply_scenario_overrides(scenario, overrides: dict[str, object], file: str):
 
 def build_case(content: dict, file: str):
     """The BuiltSystem of a case (swaps, parameter and scenario overrides applied); nothing run."""
-    from ..build import BuiltSystem, with_parameters
+    from ..assembly import BuiltSystem, with_parameters
     from ..config.scenario import load_scenario
     from ..config.system_file import load_system_file
 
@@ -89,14 +98,18 @@ def check_shadowing(built, content: dict, file: str) -> None:
     for ref, value in content["scenario_overrides"].items():
         section = ref.partition(".")[0]
         if section in SCENARIO_ONLY_SECTIONS:
-            raise ConfigError(file, f"scenario.{ref}", value,
-                              f"has no effect: a system file's components take their parameters from the system "
-                              f"file, not from the scenario's [{section}]; vary '{section}.<parameter>' instead")
+            raise ConfigError(
+                file,
+                f"scenario.{ref}",
+                value,
+                f"has no effect: a system file's components take their parameters from the system "
+                f"file, not from the scenario's [{section}]; vary '{section}.<parameter>' instead",
+            )
 
 
 def _description(cfg, system_file: str):
     """The registry's description of the model in ``cfg`` (parameters with their start values)."""
-    from ..build.registry import describe
+    from ..assembly.registry import describe
 
     return describe(cfg.kind, cfg.model, system_file, base=Path(system_file).parent)
 
@@ -128,7 +141,7 @@ def loop_stiffness(content: dict, file: str, human_stiffness: float) -> float | 
     contact K_c (msd humans) and, for a compliant DART robot with K_p > 0, its K_p in x-y, in
     series: F = K (y_d - r) with 1/K = 1/K_h + 1/K_c + 1/K_p (Eq. 13 with K for K_h); the chain of
     wpl_mbd.analysis.from_system_file, here per case without building the system. None without a human."""
-    from ..build import with_parameters
+    from ..assembly import with_parameters
     from ..config.system_file import load_system_file
 
     spec, _ = load_system_file(content["system_file"])
@@ -140,13 +153,17 @@ def loop_stiffness(content: dict, file: str, human_stiffness: float) -> float | 
         return None
     springs = [human_stiffness]
     system_file = content["system_file"]
-    kc = human.parameters.get("contact_stiffness_N_per_m", _declared_start(human, "contact_stiffness_N_per_m", system_file))
+    kc = human.parameters.get(
+        "contact_stiffness_N_per_m", _declared_start(human, "contact_stiffness_N_per_m", system_file)
+    )
     if kc is not None:
         springs.append(float(kc))
     if robot is not None and robot.kind == "dart":
         mode = robot.parameters.get("mode", _declared_start(robot, "mode", system_file))
         if mode == "compliant":
-            kp = robot.parameters.get("stiffness_xy_N_per_m", _declared_start(robot, "stiffness_xy_N_per_m", system_file))
+            kp = robot.parameters.get(
+                "stiffness_xy_N_per_m", _declared_start(robot, "stiffness_xy_N_per_m", system_file)
+            )
             if float(kp) > 0:  # K_p = 0: damping only, no spring in the chain
                 springs.append(float(kp))
     return 1.0 / sum(1.0 / k for k in springs) if all(k > 0 for k in springs) else 0.0
@@ -164,8 +181,11 @@ def analysis_prediction(built, analysis: dict) -> dict:
         key = "scenario.spatial_ilc.learning_rate_m_per_N"  # the spatial ILC baseline has its own gain
     lam, k = _lookup(built, key), _lookup(built, analysis["stiffness_key"])
     if isinstance(lam, (int, float)) and isinstance(k, (int, float)):
-        out.update(analysis_lambda_m_per_N=float(lam), analysis_stiffness_N_per_m=float(k),
-                   analysis_rho=float(ilc_contraction(float(lam), float(k))))
+        out.update(
+            analysis_lambda_m_per_N=float(lam),
+            analysis_stiffness_N_per_m=float(k),
+            analysis_rho=float(ilc_contraction(float(lam), float(k))),
+        )
     return out
 
 
@@ -175,10 +195,20 @@ def run_case(case: dict, file: str = "<study>") -> dict:
     from ..reproduce import method_metrics
 
     t0 = time.perf_counter()
-    result = {"case_id": case["case_id"], "error": None, "iterations": [], "steps": None,
-              "converged_at_force_function_zero": None, "converged_at_mean_path_error": None,
-              "analysis_lambda_m_per_N": None, "analysis_stiffness_N_per_m": None, "analysis_rho": None,
-              "path_error_tolerance_m": None, "method": case["content"]["method"], "timeseries": None}
+    result = {
+        "case_id": case["case_id"],
+        "error": None,
+        "iterations": [],
+        "steps": None,
+        "converged_at_force_function_zero": None,
+        "converged_at_mean_path_error": None,
+        "analysis_lambda_m_per_N": None,
+        "analysis_stiffness_N_per_m": None,
+        "analysis_rho": None,
+        "path_error_tolerance_m": None,
+        "method": case["content"]["method"],
+        "timeseries": None,
+    }
     try:
         built = build_case(case["content"], file)
         result["method"] = built.method
@@ -186,8 +216,12 @@ def run_case(case: dict, file: str = "<study>") -> dict:
         run = built.run()
         result["steps"] = run.steps
         if built.controller is None:
-            raise ConfigError(file, "study.system", case["content"]["system_file"],
-                              "a study needs a system with a controller (it keeps per-iteration metrics)")
+            raise ConfigError(
+                file,
+                "study.system",
+                case["content"]["system_file"],
+                "a study needs a system with a controller (it keeps per-iteration metrics)",
+            )
         metrics = method_metrics(built.scenario, run)
         rows = metrics["iterations"]
         tol = built.scenario.convergence.path_error_tolerance_m

@@ -59,11 +59,17 @@ def _route(key: str, components: set[str], file: str, where: str) -> str:
     if head == "scenario":
         section, dot2, name = rest.partition(".")
         if not (section and dot2 and name):
-            raise ConfigError(file, where, key, "scenario keys are 'scenario.<section>.<key>', e.g. 'scenario.adam.moments'")
+            raise ConfigError(
+                file, where, key, "scenario keys are 'scenario.<section>.<key>', e.g. 'scenario.adam.moments'"
+            )
         return "scenario"
     if not (dot and rest):
-        raise ConfigError(file, where, key, "must be '<component>.<parameter>', 'scenario.<section>.<key>' or "
-                                            f"one of {list(SYSTEM_KEYS)}")
+        raise ConfigError(
+            file,
+            where,
+            key,
+            f"must be '<component>.<parameter>', 'scenario.<section>.<key>' or one of {list(SYSTEM_KEYS)}",
+        )
     if head not in components:
         raise ConfigError(file, where, key, f"no component '{head}' in the system; components: {sorted(components)}")
     return "component"
@@ -87,7 +93,7 @@ def repetition_seeds(seed: int, repetition: int, keys: tuple[str, ...]) -> dict[
     if not keys:
         return {}
     state = np.random.SeedSequence(seed, spawn_key=(repetition,)).generate_state(len(keys))
-    return {k: int(s) % (2 ** 31 - 1) for k, s in zip(keys, state)}
+    return {k: int(s) % (2**31 - 1) for k, s in zip(keys, state)}
 
 
 def jitter_values(seed: int, repetition: int, jitter: dict[str, str], values: dict) -> dict[str, float]:
@@ -111,8 +117,13 @@ def _column_type(key: str, values: list, file: str, where: str) -> str:
         return "float"
     if kinds <= {str}:
         return "str"
-    raise ConfigError(file, where, key, f"the values of one key must be all numbers, all strings or all booleans; "
-                                        f"got {sorted(t.__name__ for t in kinds)}")
+    raise ConfigError(
+        file,
+        where,
+        key,
+        f"the values of one key must be all numbers, all strings or all booleans; "
+        f"got {sorted(t.__name__ for t in kinds)}",
+    )
 
 
 def expand(path: str | Path, edit=None) -> Study:
@@ -125,8 +136,12 @@ def expand(path: str | Path, edit=None) -> Study:
     names = set(base.components)
     for reserved in ("scenario", "system", "swap"):
         if reserved in names:
-            raise ConfigError(str(system_file), f"components.{reserved}", reserved,
-                              "a study cannot address a component with this name; rename it")
+            raise ConfigError(
+                str(system_file),
+                f"components.{reserved}",
+                reserved,
+                "a study cannot address a component with this name; rename it",
+            )
     factors = _factors(spec)
     seen: dict[str, str] = {}
     for f in factors:
@@ -140,7 +155,9 @@ def expand(path: str | Path, edit=None) -> Study:
             _column_type(k, [p[j] for p in f.points], file, f.name)
     for comp in spec.swaps:
         if comp not in names:
-            raise ConfigError(file, f"swaps.{comp}", comp, f"no component '{comp}' in the system; components: {sorted(names)}")
+            raise ConfigError(
+                file, f"swaps.{comp}", comp, f"no component '{comp}' in the system; components: {sorted(names)}"
+            )
     for k in spec.repetitions.seed_keys:
         if k in seen:
             raise ConfigError(file, "repetitions.seed_keys", k, f"key is already varied by {seen[k]}")
@@ -148,7 +165,9 @@ def expand(path: str | Path, edit=None) -> Study:
             raise ConfigError(file, "repetitions.seed_keys", k, "a seed key is a component parameter or a scenario key")
     for k, var in spec.repetitions.jitter.items():
         if _route(k, names, file, "repetitions.jitter") not in ("component", "scenario"):
-            raise ConfigError(file, "repetitions.jitter", k, "jitter applies to a component parameter or a scenario key")
+            raise ConfigError(
+                file, "repetitions.jitter", k, "jitter applies to a component parameter or a scenario key"
+            )
         if k not in seen:
             raise ConfigError(file, "repetitions.jitter", k, f"not a varied key; varied: {sorted(seen)}")
         if var not in seen:
@@ -180,8 +199,17 @@ def expand(path: str | Path, edit=None) -> Study:
     return study
 
 
-def _case(index: int, repetition: int, values: dict, labels: dict, seeds: dict, jittered: dict, spec: StudyFile,
-          system_file: Path, components: set[str]) -> dict:
+def _case(
+    index: int,
+    repetition: int,
+    values: dict,
+    labels: dict,
+    seeds: dict,
+    jittered: dict,
+    spec: StudyFile,
+    system_file: Path,
+    components: set[str],
+) -> dict:
     meta = spec.study
     method, iterations = meta.method, meta.iterations
     overrides: dict[str, object] = {}
@@ -201,13 +229,27 @@ def _case(index: int, repetition: int, values: dict, labels: dict, seeds: dict, 
         else:
             overrides[k] = v
     swap_specs = {comp: spec.swaps[comp][opt].model_dump(mode="json", by_alias=True) for comp, opt in swaps.items()}
-    content = {"system_file": str(system_file), "method": method, "iterations": iterations, "overrides": overrides,
-               "scenario_overrides": scenario_overrides, "swaps": swaps, "swap_specs": swap_specs,
-               "repetition": repetition}
+    content = {
+        "system_file": str(system_file),
+        "method": method,
+        "iterations": iterations,
+        "overrides": overrides,
+        "scenario_overrides": scenario_overrides,
+        "swaps": swaps,
+        "swap_specs": swap_specs,
+        "repetition": repetition,
+    }
     return {
-        "index": index, "case_id": f"{index:06d}", "repetition": repetition, "values": values, "labels": labels,
-        "seeds": seeds, "jittered": {f"{k}@repetition": v for k, v in jittered.items()}, "content": content,
-        "metrics": list(meta.metrics), "timeseries": meta.timeseries,
+        "index": index,
+        "case_id": f"{index:06d}",
+        "repetition": repetition,
+        "values": values,
+        "labels": labels,
+        "seeds": seeds,
+        "jittered": {f"{k}@repetition": v for k, v in jittered.items()},
+        "content": content,
+        "metrics": list(meta.metrics),
+        "timeseries": meta.timeseries,
         "analysis": spec.analysis.model_dump(mode="json"),
     }
 
@@ -217,10 +259,9 @@ def preflight(study: Study) -> None:
 
     A key or value the system rejects becomes an error naming the study file and the case now,
     not a failed case later."""
-    from .case_run import apply_scenario_overrides, build_case, check_shadowing
-
     from ..config.scenario import load_scenario
     from ..config.system_file import load_system_file
+    from .case_run import apply_scenario_overrides, build_case, check_shadowing
 
     file = str(study.file)
     _, scenario_path = load_system_file(study.system_file)
@@ -231,8 +272,12 @@ def preflight(study: Study) -> None:
         so = json.dumps(c["scenario_overrides"], sort_keys=True)
         if so not in checked_scenarios and c["scenario_overrides"]:
             if scenario_path is None:
-                raise ConfigError(file, "vary", next(iter(c["scenario_overrides"])),
-                                  f"the system {study.system_file} has no scenario to change")
+                raise ConfigError(
+                    file,
+                    "vary",
+                    next(iter(c["scenario_overrides"])),
+                    f"the system {study.system_file} has no scenario to change",
+                )
             checked_scenarios.add(so)
             try:
                 apply_scenario_overrides(load_scenario(scenario_path), c["scenario_overrides"], file)
@@ -256,7 +301,7 @@ def preflight(study: Study) -> None:
 
 def _check_ranges(study: Study) -> None:
     """Every case's parameter values against the declared ranges of its (swapped) models."""
-    from ..build.registry import check_parameters, describe
+    from ..assembly.registry import check_parameters, describe
     from ..config.system_file import load_system_file
     from .case_run import apply_swaps
 
@@ -274,8 +319,9 @@ def _check_ranges(study: Study) -> None:
             comp, _, param = ref.partition(".")
             cfg = spec.components[comp]
             if (cfg.kind, cfg.model) not in descriptions:
-                descriptions[(cfg.kind, cfg.model)] = describe(cfg.kind, cfg.model, str(study.system_file),
-                                                               base=study.system_file.parent)
+                descriptions[(cfg.kind, cfg.model)] = describe(
+                    cfg.kind, cfg.model, str(study.system_file), base=study.system_file.parent
+                )
             model = f"FMU '{cfg.model}'" if cfg.kind == "fmu" else f"{cfg.kind} model '{cfg.model}'"
             try:
                 check_parameters({param: value}, descriptions[(cfg.kind, cfg.model)], file, comp, model)
@@ -292,9 +338,9 @@ def _release(built) -> None:
 
 
 def check_budgets(study: Study, limit: int | None = None) -> None:
-    """Every case's expected steps within ``limit`` (``build.budget``, default DEFAULT_MAX_STEPS),
+    """Every case's expected steps within ``limit`` (``assembly.budget``, default DEFAULT_MAX_STEPS),
     checked per distinct scenario variant and iteration count before any case runs."""
-    from ..build.budget import check_budget, system_budget
+    from ..assembly.budget import check_budget, system_budget
     from ..config.scenario import load_scenario
     from ..config.system_file import load_system_file
     from .case_run import apply_scenario_overrides

@@ -17,12 +17,22 @@ import pyarrow.parquet as pq
 
 from .spec import INTEGER_METRICS
 
-CASE_COLUMNS = (("case_id", pa.string()), ("case_index", pa.int64()), ("repetition", pa.int64()),
-                ("method", pa.string()), ("status", pa.string()), ("error", pa.string()),
-                ("steps", pa.int64()), ("wall_s", pa.float64()),
-                ("converged_at_force_function_zero", pa.int64()), ("converged_at_mean_path_error", pa.int64()),
-                ("analysis_lambda_m_per_N", pa.float64()), ("analysis_stiffness_N_per_m", pa.float64()),
-                ("analysis_rho", pa.float64()), ("path_error_tolerance_m", pa.float64()))
+CASE_COLUMNS = (
+    ("case_id", pa.string()),
+    ("case_index", pa.int64()),
+    ("repetition", pa.int64()),
+    ("method", pa.string()),
+    ("status", pa.string()),
+    ("error", pa.string()),
+    ("steps", pa.int64()),
+    ("wall_s", pa.float64()),
+    ("converged_at_force_function_zero", pa.int64()),
+    ("converged_at_mean_path_error", pa.int64()),
+    ("analysis_lambda_m_per_N", pa.float64()),
+    ("analysis_stiffness_N_per_m", pa.float64()),
+    ("analysis_rho", pa.float64()),
+    ("path_error_tolerance_m", pa.float64()),
+)
 _TYPES = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(), "str": pa.string()}
 
 
@@ -48,11 +58,21 @@ def schema(study) -> pa.Schema:
 
 def case_table(study, case: dict, result: dict) -> pa.Table:
     sch = schema(study)
-    base = {"case_id": case["case_id"], "case_index": case["index"], "repetition": case["repetition"],
-            "method": result.get("method"), "status": "failed" if result.get("error") else "ok",
-            "error": result.get("error"), "steps": result.get("steps"), "wall_s": result.get("wall_s"),
-            **{k: result.get(k) for k, _ in CASE_COLUMNS[8:]}, **case["values"], **case["labels"], **case["seeds"],
-            **case["jittered"]}
+    base = {
+        "case_id": case["case_id"],
+        "case_index": case["index"],
+        "repetition": case["repetition"],
+        "method": result.get("method"),
+        "status": "failed" if result.get("error") else "ok",
+        "error": result.get("error"),
+        "steps": result.get("steps"),
+        "wall_s": result.get("wall_s"),
+        **{k: result.get(k) for k, _ in CASE_COLUMNS[8:]},
+        **case["values"],
+        **case["labels"],
+        **case["seeds"],
+        **case["jittered"],
+    }
     rows = result.get("iterations") or [{}]
     per_iteration = {"iteration", *study.spec.study.metrics}
     cols = {f.name: [] for f in sch}
@@ -84,15 +104,23 @@ class Dataset:
 
         self.cases_dir.mkdir(parents=True, exist_ok=True)
         meta = self.out / "study.json"
-        info = {"name": self.study.name, "study_file": str(self.study.file), "fingerprint": self.study.fingerprint,
-                "cases": len(self.study.cases)}
+        info = {
+            "name": self.study.name,
+            "study_file": str(self.study.file),
+            "fingerprint": self.study.fingerprint,
+            "cases": len(self.study.cases),
+        }
         if meta.is_file():
             old = json.loads(meta.read_text())
             if old.get("fingerprint") != self.study.fingerprint:
-                raise ConfigError(str(self.study.file), "--out", str(self.out),
-                                  f"holds the results of another study or another version of this one "
-                                  f"({old.get('name')}, fingerprint {old.get('fingerprint')}, this one "
-                                  f"{self.study.fingerprint}); give a new --out")
+                raise ConfigError(
+                    str(self.study.file),
+                    "--out",
+                    str(self.out),
+                    f"holds the results of another study or another version of this one "
+                    f"({old.get('name')}, fingerprint {old.get('fingerprint')}, this one "
+                    f"{self.study.fingerprint}); give a new --out",
+                )
         else:
             tmp = meta.with_name(".study.json.tmp")
             tmp.write_text(json.dumps(info, indent=2))
@@ -104,8 +132,11 @@ class Dataset:
 
     def forget_failed(self) -> set[str]:
         """Remove the failed cases from the dataset (they run again); their ids."""
-        failed = {p.stem.removeprefix("case-") for p in self.cases_dir.glob("case-*.parquet")
-                  if "failed" in pq.read_table(p, columns=["status"]).column("status").to_pylist()}
+        failed = {
+            p.stem.removeprefix("case-")
+            for p in self.cases_dir.glob("case-*.parquet")
+            if "failed" in pq.read_table(p, columns=["status"]).column("status").to_pylist()
+        }
         for cid in sorted(failed):
             (self.cases_dir / f"case-{cid}.parquet").unlink()
             (self.timeseries_dir / f"case-{cid}.parquet").unlink(missing_ok=True)

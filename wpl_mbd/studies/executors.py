@@ -18,8 +18,14 @@ from pathlib import Path
 from .case_run import run_case
 
 #: Imported once by the forkserver, so a case's process starts with them (a missing one is skipped).
-_PRELOAD = ["wpl_mbd.studies.case_run", "wpl_mbd.build", "wpl_mbd.reproduce", "wpl_mbd.evaluation.metrics",
-            "wpl_mbd.components.fmu", "wpl_mbd.components.dart_sawyer"]
+_PRELOAD = [
+    "wpl_mbd.studies.case_run",
+    "wpl_mbd.assembly",
+    "wpl_mbd.reproduce",
+    "wpl_mbd.evaluation.metrics",
+    "wpl_mbd.components.fmu",
+    "wpl_mbd.components.dart_sawyer",
+]
 
 
 def crashed(case: dict, message: str) -> dict:
@@ -73,7 +79,11 @@ class ProcessPerCase:
                     except (EOFError, OSError):
                         proc.join()
                         code = proc.exitcode
-                        how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+                        how = (
+                            f"signal {signal.Signals(-code).name}"
+                            if code is not None and code < 0
+                            else f"exit code {code}"
+                        )
                         result = crashed(case, f"the case's process died without a result ({how})")
                     conn.close()
                     proc.join()
@@ -101,8 +111,12 @@ class DaskCluster:
             if a.endswith((".yaml", ".yml")):
                 self._config_address(a)
         elif a != "local" and "://" not in a:
-            raise ConfigError("<command line>", "--scheduler", a,
-                              "'local', tcp://HOST:PORT, a scheduler file (.json) or a Dask config file (.yaml)")
+            raise ConfigError(
+                "<command line>",
+                "--scheduler",
+                a,
+                "'local', tcp://HOST:PORT, a scheduler file (.json) or a Dask config file (.yaml)",
+            )
 
     @staticmethod
     def _config_address(path: str) -> str:
@@ -113,8 +127,9 @@ class DaskCluster:
         config = yaml.safe_load(Path(path).read_text()) or {}
         address = config.get("scheduler-address") if isinstance(config, dict) else None
         if not isinstance(address, str) or "://" not in address:
-            raise ConfigError(path, "scheduler-address", address, "the Dask config file must set scheduler-address "
-                                                                  "to tcp://HOST:PORT")
+            raise ConfigError(
+                path, "scheduler-address", address, "the Dask config file must set scheduler-address to tcp://HOST:PORT"
+            )
         return address
 
     def _client(self):
@@ -125,8 +140,12 @@ class DaskCluster:
             import dask
 
             with dask.config.set({"distributed.worker.daemon": False}):  # cases may isolate FMUs in child processes
-                self._cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
-                                             processes=True, dashboard_address=None)
+                self._cluster = LocalCluster(
+                    n_workers=self.workers or os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
             return Client(self._cluster)
         if a.endswith(".json"):
             return Client(scheduler_file=a)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import ConfigDict, Field, field_validator, model_validator
 
@@ -23,12 +23,21 @@ from ..config.system_file import ConnectionCfg
 from ..config.values import ordered_interval
 from ..errors import ConfigError
 
-Scalar = Union[bool, int, float, str]
+Scalar = bool | int | float | str
 Point = Annotated[tuple[Scalar, ...], Array]  # joint values of several keys, a TOML array
 
 #: Per-iteration fields of metrics.json (wpl_mbd.evaluation.metrics.iteration_metrics) a study may keep.
-METRIC_FIELDS = ("force_function", "max_force_N", "mean_force_N", "mean_path_error_m", "max_path_error_m",
-                 "period_s", "waypoints_added", "waypoints_moved", "samples")
+METRIC_FIELDS = (
+    "force_function",
+    "max_force_N",
+    "mean_force_N",
+    "mean_path_error_m",
+    "max_path_error_m",
+    "period_s",
+    "waypoints_added",
+    "waypoints_moved",
+    "samples",
+)
 INTEGER_METRICS = ("waypoints_added", "waypoints_moved", "samples")
 SYSTEM_KEYS = ("system.method", "system.iterations")
 
@@ -47,7 +56,9 @@ class StudyMeta(Strict):
     def _metrics(cls, value):
         for m in value:
             if m not in METRIC_FIELDS:
-                raise ValueError(f"metric {m!r} is not a per-iteration field of metrics.json; fields: {list(METRIC_FIELDS)}")
+                raise ValueError(
+                    f"metric {m!r} is not a per-iteration field of metrics.json; fields: {list(METRIC_FIELDS)}"
+                )
         if len(set(value)) != len(value):
             raise ValueError(f"metrics {list(value)} repeat a field")
         return value
@@ -62,7 +73,9 @@ class Grid(Strict):
     @model_validator(mode="after")
     def _log_positive(self):
         if self.spacing == "log" and not (self.start > 0 and self.stop > 0):
-            raise ValueError(f"spacing 'log' needs start > 0 and stop > 0, got start = {self.start}, stop = {self.stop}")
+            raise ValueError(
+                f"spacing 'log' needs start > 0 and stop > 0, got start = {self.start}, stop = {self.stop}"
+            )
         return self
 
     def values(self) -> list[float]:
@@ -77,7 +90,7 @@ class Vary(Strict):
 
     key: str | None = None
     keys: Annotated[tuple[str, ...], Array] | None = None
-    values: Annotated[tuple[Union[Scalar, Point], ...], Array] | None = None
+    values: Annotated[tuple[Scalar | Point, ...], Array] | None = None
     grid: Grid | None = None
     labels: Annotated[tuple[str, ...], Array] | None = None  # names of the values/points (figures and tables)
 
@@ -92,7 +105,9 @@ class Vary(Strict):
                 raise ValueError("'keys' takes 'values' (a list of points), not a grid")
             for point in self.values:
                 if not isinstance(point, tuple) or len(point) != len(self.keys):
-                    raise ValueError(f"every value must be a point of {len(self.keys)} values (one per key), got {point!r}")
+                    raise ValueError(
+                        f"every value must be a point of {len(self.keys)} values (one per key), got {point!r}"
+                    )
         elif self.values is not None and any(isinstance(v, tuple) for v in self.values):
             raise ValueError("with one 'key', values are scalars (use 'keys' for joint points)")
         if self.values is not None and len(self.values) == 0:

@@ -78,8 +78,16 @@ def prediction_rows(study: Study, cases: list[dict]) -> list[dict]:
         ratio = None
         if len(e) >= 2 and e1 and e[-1] is not None and e1 > 0:
             ratio = (e[-1] / e1) ** (1.0 / (len(e) - 1))
-        out.append({**c, "predicted_converged_at": pred, "predicted_converges": predicted,
-                    "measured_converges": measured, "measured_ratio": ratio, "agrees": predicted == measured})
+        out.append(
+            {
+                **c,
+                "predicted_converged_at": pred,
+                "predicted_converges": predicted,
+                "measured_converges": measured,
+                "measured_ratio": ratio,
+                "agrees": predicted == measured,
+            }
+        )
     return out
 
 
@@ -103,9 +111,15 @@ def markdown(study: Study, cases: list[dict], figures: list[str]) -> str:
     keys = _factor_keys(study)
     metrics = study.spec.study.metrics
     failed = [c for c in cases if c["status"] != "ok"]
-    lines = [f"# Study {study.name}", "", study.spec.study.description, "",
-             f"{len(cases)} of {len(study.cases)} cases finished, {len(failed)} failed. Base system: "
-             f"`{study.system_file.name}`; fingerprint {study.fingerprint}.", ""]
+    lines = [
+        f"# Study {study.name}",
+        "",
+        study.spec.study.description,
+        "",
+        f"{len(cases)} of {len(study.cases)} cases finished, {len(failed)} failed. Base system: "
+        f"`{study.system_file.name}`; fingerprint {study.fingerprint}.",
+        "",
+    ]
     if figures:
         lines += ["Figures: " + ", ".join(f"`{f}`" for f in figures), ""]
     if study.spec.summary.compare:
@@ -114,37 +128,67 @@ def markdown(study: Study, cases: list[dict], figures: list[str]) -> str:
     if preds:
         crit = study.spec.analysis.criterion
         bad = [p for p in preds if not p["agrees"]]
-        lines += ["## Analysis against measurement", "",
-                  f"Prediction: rho = |1 - lambda K_h| (Eq. 15) from `{study.spec.analysis.learning_rate_key}` and "
-                  f"`{study.spec.analysis.stiffness_key}`" + (
-                      " as the loop stiffness (K_h, hand contact and compliant robot in series)"
-                      if study.spec.analysis.stiffness_model == "loop" else "") + "; converges within the iterations run if "
-                  f"e_1 rho^(t-1) <= tol for some t <= N. Measured: converged under `{crit}`" + (
-                      f" (tolerance {study.spec.analysis.path_error_tolerance_m:g} m)"
-                      if study.spec.analysis.path_error_tolerance_m else "") + ".", "",
-                  f"{len(preds) - len(bad)} of {len(preds)} cases agree; {len(bad)} disagree.", ""]
+        lines += [
+            "## Analysis against measurement",
+            "",
+            f"Prediction: rho = |1 - lambda K_h| (Eq. 15) from `{study.spec.analysis.learning_rate_key}` and "
+            f"`{study.spec.analysis.stiffness_key}`"
+            + (
+                " as the loop stiffness (K_h, hand contact and compliant robot in series)"
+                if study.spec.analysis.stiffness_model == "loop"
+                else ""
+            )
+            + "; converges within the iterations run if "
+            f"e_1 rho^(t-1) <= tol for some t <= N. Measured: converged under `{crit}`"
+            + (
+                f" (tolerance {study.spec.analysis.path_error_tolerance_m:g} m)"
+                if study.spec.analysis.path_error_tolerance_m
+                else ""
+            )
+            + ".",
+            "",
+            f"{len(preds) - len(bad)} of {len(preds)} cases agree; {len(bad)} disagree.",
+            "",
+        ]
         if study.spec.analysis.stiffness_interval_N_per_m:
             lo, hi = study.spec.analysis.stiffness_interval_N_per_m
             lines += [f"Robust limit for K_h in [{lo:g}, {hi:g}] N/m: 0 < lambda < 2 / {hi:g} = {2 / hi:.4g} m/N.", ""]
         if bad:
-            lines += ["### Cases where prediction and measurement disagree", "",
-                      "| case | " + " | ".join(keys) + " | lambda K_h | rho | predicted at | measured at | "
-                      "measured ratio/iter |", "|" + "---|" * (len(keys) + 6)]
+            lines += [
+                "### Cases where prediction and measurement disagree",
+                "",
+                "| case | " + " | ".join(keys) + " | lambda K_h | rho | predicted at | measured at | "
+                "measured ratio/iter |",
+                "|" + "---|" * (len(keys) + 6),
+            ]
             for p in bad:
                 lk = p["analysis_lambda_m_per_N"] * p["analysis_stiffness_N_per_m"]
-                lines.append(f"| {p['case_id']} | " + " | ".join(_fmt(p.get(k)) for k in keys) +
-                             f" | {lk:.3g} | {p['analysis_rho']:.3g} | {_fmt(p['predicted_converged_at'])} | "
-                             f"{_fmt(p.get(f'converged_at_{crit}'))} | {_fmt(p['measured_ratio'])} |")
+                lines.append(
+                    f"| {p['case_id']} | "
+                    + " | ".join(_fmt(p.get(k)) for k in keys)
+                    + f" | {lk:.3g} | {p['analysis_rho']:.3g} | {_fmt(p['predicted_converged_at'])} | "
+                    f"{_fmt(p.get(f'converged_at_{crit}'))} | {_fmt(p['measured_ratio'])} |"
+                )
             lines.append("")
-    lines += ["## Cases", "", "| case | " + " | ".join(keys) + " | rep | converged (eps_t = 0) | converged (path error) | "
-              + " | ".join(f"final {m}" for m in metrics) + " | error |",
-              "|" + "---|" * (len(keys) + 5 + len(metrics))]
+    lines += [
+        "## Cases",
+        "",
+        "| case | "
+        + " | ".join(keys)
+        + " | rep | converged (eps_t = 0) | converged (path error) | "
+        + " | ".join(f"final {m}" for m in metrics)
+        + " | error |",
+        "|" + "---|" * (len(keys) + 5 + len(metrics)),
+    ]
     for c in cases:
-        lines.append(f"| {c['case_id']} | " + " | ".join(_fmt(c.get(k)) for k in keys) +
-                     f" | {c['repetition']} | {_fmt(c['converged_at_force_function_zero'])} | "
-                     f"{_fmt(c['converged_at_mean_path_error'])} | " +
-                     " | ".join(_fmt(c.get(f"final_{m}")) for m in metrics) +
-                     f" | {(c['error'] or '').replace('|', '/')[:160]} |")
+        lines.append(
+            f"| {c['case_id']} | "
+            + " | ".join(_fmt(c.get(k)) for k in keys)
+            + f" | {c['repetition']} | {_fmt(c['converged_at_force_function_zero'])} | "
+            f"{_fmt(c['converged_at_mean_path_error'])} | "
+            + " | ".join(_fmt(c.get(f"final_{m}")) for m in metrics)
+            + f" | {(c['error'] or '').replace('|', '/')[:160]} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -162,24 +206,36 @@ def compare_table(study: Study, cases: list[dict]) -> list[str]:
         groups[_group_key(c, others)][c.get(cmp)] = c
     lines = [f"## Iterations to converge per `{cmp}` (eps_t = 0 / mean path error)", ""]
     if target:
-        hits = {crit: [g for g, row in groups.items()
-                       if all(row.get(v, {}).get(f"converged_at_{crit}") == n for v, n in target.items())]
-                for crit in CRITERIA}
+        hits = {
+            crit: [
+                g
+                for g, row in groups.items()
+                if all(row.get(v, {}).get(f"converged_at_{crit}") == n for v, n in target.items())
+            ]
+            for crit in CRITERIA
+        }
         order = [v for v, _ in sorted(target.items(), key=lambda kv: kv[1])]
         strict = {crit: [g for g, row in groups.items() if _ordered(row, order, crit)] for crit in CRITERIA}
         want = ", ".join(f"{v} = {n}" for v, n in target.items())
         for crit in CRITERIA:
-            lines.append(f"- `{crit}`: {len(hits[crit])} of {len(groups)} combinations give exactly {want}; "
-                         f"{len(strict[crit])} give the order {' < '.join(order)} (all converged).")
+            lines.append(
+                f"- `{crit}`: {len(hits[crit])} of {len(groups)} combinations give exactly {want}; "
+                f"{len(strict[crit])} give the order {' < '.join(order)} (all converged)."
+            )
         lines.append("")
-    lines += ["| " + " | ".join(others) + " | " + " | ".join(str(v) for v in cols) + " |",
-              "|" + "---|" * (len(others) + len(cols))]
+    lines += [
+        "| " + " | ".join(others) + " | " + " | ".join(str(v) for v in cols) + " |",
+        "|" + "---|" * (len(others) + len(cols)),
+    ]
     for g, row in groups.items():
         cells = []
         for v in cols:
             c = row.get(v)
-            cells.append("-" if c is None else f"{_fmt(c['converged_at_force_function_zero'])} / "
-                                               f"{_fmt(c['converged_at_mean_path_error'])}")
+            cells.append(
+                "-"
+                if c is None
+                else f"{_fmt(c['converged_at_force_function_zero'])} / {_fmt(c['converged_at_mean_path_error'])}"
+            )
         lines.append("| " + " | ".join(_fmt(x) for x in g) + " | " + " | ".join(cells) + " |")
     return lines
 
@@ -198,9 +254,13 @@ def figure_per_key(study: Study, cases: list[dict], key: str, path: Path) -> Pat
     from matplotlib.figure import Figure
 
     metrics = study.spec.study.metrics
-    panels = [("converged_at_force_function_zero", "iterations to converge (eps_t = 0)"),
-              ("converged_at_mean_path_error", "iterations to converge (path error)")]
-    panels += [(f"final_{m}", f"final {m}") for m in ("mean_path_error_m", "max_force_N", "mean_force_N") if m in metrics]
+    panels = [
+        ("converged_at_force_function_zero", "iterations to converge (eps_t = 0)"),
+        ("converged_at_mean_path_error", "iterations to converge (path error)"),
+    ]
+    panels += [
+        (f"final_{m}", f"final {m}") for m in ("mean_path_error_m", "max_force_N", "mean_force_N") if m in metrics
+    ]
     ok = [c for c in cases if c["status"] == "ok"]
     xs_raw = [c.get(key) for c in ok]
     numeric = _numeric(xs_raw)
@@ -344,8 +404,10 @@ def write_summary(study: Study, out: str | Path) -> Path:
         if preds and len({(p["analysis_lambda_m_per_N"], p["analysis_stiffness_N_per_m"]) for p in preds}) > 1:
             figure_analysis_map(study, preds, fig_dir / "analysis-map.png")
             figs.append("figures/analysis-map.png")
-            with_lk = [{**p, "lambda K (analysis)": p["analysis_lambda_m_per_N"] * p["analysis_stiffness_N_per_m"]}
-                       for p in preds]
+            with_lk = [
+                {**p, "lambda K (analysis)": p["analysis_lambda_m_per_N"] * p["analysis_stiffness_N_per_m"]}
+                for p in preds
+            ]
             figure_per_key(study, with_lk, "lambda K (analysis)", fig_dir / "vs-lambda_K.png")
             figs.append("figures/vs-lambda_K.png")
         if study.spec.repetitions.count > 1:

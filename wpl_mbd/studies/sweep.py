@@ -46,6 +46,7 @@ def _deferred_interrupt():
 def _terminate_as_interrupt():
     """SIGTERM (a batch system ending the job, ``kill``) ends the study like Ctrl-C: running cases
     are terminated and nothing half-done is recorded."""
+
     def handler(signum, frame):
         raise KeyboardInterrupt
 
@@ -64,8 +65,15 @@ def make_executor(workers: int | None = None, scheduler: str | None = None):
     return DaskCluster(scheduler, workers) if scheduler else ProcessPerCase(workers)
 
 
-def run_study(study: Study, out: str | Path, workers: int | None = None, scheduler: str | None = None,
-              limit: int | None = None, progress: bool = True, retry_failed: bool = False) -> SweepOutcome:
+def run_study(
+    study: Study,
+    out: str | Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    limit: int | None = None,
+    progress: bool = True,
+    retry_failed: bool = False,
+) -> SweepOutcome:
     """Run the study's missing cases (at most ``limit``) and append each to the dataset in ``out``.
 
     ``retry_failed``: the cases recorded as failed are removed first and run again."""
@@ -83,8 +91,15 @@ def run_study(study: Study, out: str | Path, workers: int | None = None, schedul
     executor = make_executor(workers, scheduler)
     counts = {"ran": 0, "failed": 0}
     data.log(f"session: {len(done)} done, {len(todo)} to run on {executor.describe()}")
-    with tqdm(total=len(done) + len(todo), initial=len(done), unit="case", desc=study.name,
-              disable=not progress, smoothing=0.1) as bar:
+    with tqdm(
+        total=len(done) + len(todo),
+        initial=len(done),
+        unit="case",
+        desc=study.name,
+        disable=not progress,
+        smoothing=0.1,
+    ) as bar:
+
         def on_start(case: dict) -> None:
             data.log(f"start {case['case_id']}")
 

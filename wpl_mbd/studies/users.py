@@ -28,8 +28,12 @@ def users_study(system: str | Path, users: int, method: str | None = None, itera
             data["study"]["iterations"] = iterations
         user = data["vary"][0]
         if users > len(user["values"]):
-            raise ConfigError(str(path), "vary[0].values", users,
-                              f"--users: the study defines {len(user['values'])} users; K must be in [1, {len(user['values'])}]")
+            raise ConfigError(
+                str(path),
+                "vary[0].values",
+                users,
+                f"--users: the study defines {len(user['values'])} users; K must be in [1, {len(user['values'])}]",
+            )
         user["values"] = user["values"][:users]
         user["labels"] = user["labels"][:users]
         return data

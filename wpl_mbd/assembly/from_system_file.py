@@ -23,18 +23,30 @@ def scenario_bindings(scenario: Scenario) -> dict[str, float]:
     p = scenario.path
     start = scenario.initial_waypoints()[0]
     return {
-        "path_amplitude_m": p.amplitude_m, "path_omega_rad_per_m": p.omega_rad_per_m,
-        "path_phase_rad": p.phase_rad, "path_offset_m": p.offset_m, "path_x_start_m": p.x_start_m,
-        "path_x_end_m": p.x_end_m, "plane_z_m": p.plane_z_m,
-        "start_x_m": float(start[0]), "start_y_m": float(start[1]), "start_z_m": float(start[2]),
+        "path_amplitude_m": p.amplitude_m,
+        "path_omega_rad_per_m": p.omega_rad_per_m,
+        "path_phase_rad": p.phase_rad,
+        "path_offset_m": p.offset_m,
+        "path_x_start_m": p.x_start_m,
+        "path_x_end_m": p.x_end_m,
+        "plane_z_m": p.plane_z_m,
+        "start_x_m": float(start[0]),
+        "start_y_m": float(start[1]),
+        "start_z_m": float(start[2]),
     }
 
 
 class BuiltSystem:
     """A validated system ready to run, with its scenario and controller (when it has them)."""
 
-    def __init__(self, spec: SystemFile, file: Path, scenario: Scenario | None, method: str | None = None,
-                 iterations: int | None = None) -> None:
+    def __init__(
+        self,
+        spec: SystemFile,
+        file: Path,
+        scenario: Scenario | None,
+        method: str | None = None,
+        iterations: int | None = None,
+    ) -> None:
         self.spec, self.file = spec, Path(file)
         self.method = method or spec.system.method
         self.scenario = scenario
@@ -42,14 +54,23 @@ class BuiltSystem:
         bindings: dict = {}
         if scenario is not None:
             self.iterations = iterations or spec.system.iterations or scenario.scenario.iterations
-            self.scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(
-                update={"iterations": self.iterations})})
+            self.scenario = scenario.model_copy(
+                update={"scenario": scenario.scenario.model_copy(update={"iterations": self.iterations})}
+            )
             bindings = scenario_bindings(scenario)
         ctx = BuildContext(str(file), self.file.parent, self.scenario, self.method, self.iterations, spec.system.step_s)
         # each component's factory sees its own communication step (the controller's planner moves in it)
-        components = [build_component(name, cfg.kind, cfg.model, dict(cfg.parameters), bindings,
-                                      dataclasses.replace(ctx, step_s=spec.component_step_s(name)))
-                      for name, cfg in spec.components.items()]
+        components = [
+            build_component(
+                name,
+                cfg.kind,
+                cfg.model,
+                dict(cfg.parameters),
+                bindings,
+                dataclasses.replace(ctx, step_s=spec.component_step_s(name)),
+            )
+            for name, cfg in spec.components.items()
+        ]
         for comp, (name, cfg) in zip(components, spec.components.items()):
             if cfg.start:  # FMU start values of non-parameters (ComponentCfg allows them for FMUs only)
                 try:
@@ -61,9 +82,13 @@ class BuiltSystem:
                 try:
                     comp.check_initialization()
                 except ComponentError as exc:
-                    raise ConfigError(str(file), f"components.{name}.parameters", None,
-                                      f"the FMU refused its parameters or start values when initialised with "
-                                      f"them, before any work: {exc}") from None
+                    raise ConfigError(
+                        str(file),
+                        f"components.{name}.parameters",
+                        None,
+                        f"the FMU refused its parameters or start values when initialised with "
+                        f"them, before any work: {exc}",
+                    ) from None
         components = [isolated(comp, cfg) for comp, cfg in zip(components, spec.components.values())]
         conns = [Connection(s, d, c.delayed, c.conversion) for c in spec.connections for s, d in c.expanded()]
         self.system = System(components, conns, file=str(file))
@@ -80,8 +105,12 @@ class BuiltSystem:
         """The master of this system: base step, component rates (``step_s``), recording every
         ``record_every`` base steps (default: the file's ``record_every_steps``)."""
         meta = self.spec.system
-        return Master(self.system, meta.step_s, record_every=meta.record_every_steps if record_every is None
-                      else record_every, multiples=self.spec.multiples())
+        return Master(
+            self.system,
+            meta.step_s,
+            record_every=meta.record_every_steps if record_every is None else record_every,
+            multiples=self.spec.multiples(),
+        )
 
     def run(self, progress=None, recording=None) -> MethodRun:
         """Run until the controller has done its iterations (or to stop_time_s); keeps the record on failure
@@ -93,8 +122,16 @@ class BuiltSystem:
             return MethodRun("none", master.recorder, [], master.steps, error, text_recorder=master.text_recorder)
         forces = sources_of(self.system, [f"{c.name}.force_{a}_N" for a in AXES])
         positions = position_columns(self.system, c.name)
-        return MethodRun(self.method, master.recorder, c.records, master.steps, error, forces, positions,
-                         text_recorder=master.text_recorder)
+        return MethodRun(
+            self.method,
+            master.recorder,
+            c.records,
+            master.steps,
+            error,
+            forces,
+            positions,
+            text_recorder=master.text_recorder,
+        )
 
 
 def with_parameters(spec: SystemFile, overrides: dict[str, object], file: str) -> SystemFile:
@@ -103,8 +140,9 @@ def with_parameters(spec: SystemFile, overrides: dict[str, object], file: str) -
     for ref, value in overrides.items():
         name, _, key = ref.partition(".")
         if name not in components or not key:
-            raise ConfigError(file, ref, value, f"must be 'component.parameter' with a component out of "
-                                                f"{sorted(components)}")
+            raise ConfigError(
+                file, ref, value, f"must be 'component.parameter' with a component out of {sorted(components)}"
+            )
         cfg = components[name]
         components[name] = cfg.model_copy(update={"parameters": {**cfg.parameters, key: value}})
     return spec.model_copy(update={"components": components})
@@ -112,12 +150,18 @@ def with_parameters(spec: SystemFile, overrides: dict[str, object], file: str) -
 
 def at_base_rate(spec: SystemFile) -> SystemFile:
     """``spec`` with every component at the system's ``step_s`` (their own ``step_s`` dropped)."""
-    return spec.model_copy(update={"components": {n: c.model_copy(update={"step_s": None})
-                                                  for n, c in spec.components.items()}})
+    return spec.model_copy(
+        update={"components": {n: c.model_copy(update={"step_s": None}) for n, c in spec.components.items()}}
+    )
 
 
-def load_system(path: str | Path, method: str | None = None, iterations: int | None = None,
-                overrides: dict[str, object] | None = None, base_rate: bool = False) -> BuiltSystem:
+def load_system(
+    path: str | Path,
+    method: str | None = None,
+    iterations: int | None = None,
+    overrides: dict[str, object] | None = None,
+    base_rate: bool = False,
+) -> BuiltSystem:
     """Validate the system file (and its scenario) and build every component; no step is run.
 
     ``overrides`` replaces component parameters ("component.parameter" -> value), as a study

@@ -14,20 +14,31 @@ from .run import MethodRun, max_steps, run_master, sources_of
 AXES = ("x", "y", "z")
 
 
-def make_controller(scenario: Scenario, method_name: str, step_s: float, name: str = "controller",
-                    initial_waypoints=None) -> ControllerBlock:
+def make_controller(
+    scenario: Scenario, method_name: str, step_s: float, name: str = "controller", initial_waypoints=None
+) -> ControllerBlock:
     """The controller block of ``scenario`` running ``method_name`` (W_0: the scenario's unless given)."""
     w0 = scenario.initial_waypoints() if initial_waypoints is None else initial_waypoints
     method = make_method(method_name, w0, scenario.learning_params())
     p = scenario.planner
-    return ControllerBlock(method, scenario.scenario.iterations, p.speed_m_per_s, p.path_point_spacing_m,
-                           p.return_speed_m_per_s, step_s, scenario.simulation.iteration_timeout_s, p.replan_from,
-                           name=name, progress=p.progress,
-                           hand_spacing_m=p.hand_path_point_spacing_m)
+    return ControllerBlock(
+        method,
+        scenario.scenario.iterations,
+        p.speed_m_per_s,
+        p.path_point_spacing_m,
+        p.return_speed_m_per_s,
+        step_s,
+        scenario.simulation.iteration_timeout_s,
+        p.replan_from,
+        name=name,
+        progress=p.progress,
+        hand_spacing_m=p.hand_path_point_spacing_m,
+    )
 
 
-def build_system(scenario: Scenario, method_name: str, force_noise_sigma_N: float = 0.0,
-                 initial_waypoints=None) -> tuple[System, ControllerBlock]:
+def build_system(
+    scenario: Scenario, method_name: str, force_noise_sigma_N: float = 0.0, initial_waypoints=None
+) -> tuple[System, ControllerBlock]:
     """Controller block + ideal robot + spring human (Eq. 3 with e = 0, Eq. 4).
 
     ``force_noise_sigma_N`` > 0 puts a seeded Gaussian force noise (seed: scenario.seed) between
@@ -35,7 +46,9 @@ def build_system(scenario: Scenario, method_name: str, force_noise_sigma_N: floa
     """
     controller = make_controller(scenario, method_name, scenario.simulation.step_s, initial_waypoints=initial_waypoints)
     robot = IdealRobot("robot")
-    human = SpringHuman.on_path(scenario.path.geometry(), scenario.human.stiffness_N_per_m, scenario.human.target, "human")
+    human = SpringHuman.on_path(
+        scenario.path.geometry(), scenario.human.stiffness_N_per_m, scenario.human.target, "human"
+    )
     conns = [Connection(f"controller.ref_pos_{a}_m", f"robot.ref_pos_{a}_m") for a in AXES]
     conns += [Connection(f"controller.ref_vel_{a}_m_per_s", f"robot.ref_vel_{a}_m_per_s") for a in AXES]
     conns += [Connection(f"robot.pos_{a}_m", f"human.pos_{a}_m") for a in AXES]

@@ -10,5 +10,16 @@ from .from_scenario import build_system, make_controller, run_method
 from .from_system_file import BuiltSystem, load_system, scenario_bindings, with_parameters
 from .run import MethodRun, max_steps, run_master, sources_of
 
-__all__ = ["BuiltSystem", "MethodRun", "build_system", "load_system", "make_controller", "max_steps",
-           "run_master", "run_method", "scenario_bindings", "sources_of", "with_parameters"]
+__all__ = [
+    "BuiltSystem",
+    "MethodRun",
+    "build_system",
+    "load_system",
+    "make_controller",
+    "max_steps",
+    "run_master",
+    "run_method",
+    "scenario_bindings",
+    "sources_of",
+    "with_parameters",
+]

@@ -52,7 +52,9 @@ def position_columns(system: System, controller: str, required: bool = True) -> 
 def max_steps(scenario: Scenario) -> int:
     """An upper bound on the steps of a run (iteration timeout plus the return, per iteration)."""
     sim = scenario.simulation
-    per_iter = sim.iteration_timeout_s / sim.step_s + 10 * (1 + 1 / (scenario.planner.return_speed_m_per_s * sim.step_s))
+    per_iter = sim.iteration_timeout_s / sim.step_s + 10 * (
+        1 + 1 / (scenario.planner.return_speed_m_per_s * sim.step_s)
+    )
     return int(math.ceil(scenario.scenario.iterations * per_iter)) + 10
 
 
@@ -75,8 +77,14 @@ def failure_text(exc: BaseException) -> str:
     return interrupt_text(exc) if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
 
 
-def run_master(master: Master, steps: int, controller: ControllerBlock | None = None, progress=None,
-               finish: bool = False, recording=None) -> str | None:
+def run_master(
+    master: Master,
+    steps: int,
+    controller: ControllerBlock | None = None,
+    progress=None,
+    finish: bool = False,
+    recording=None,
+) -> str | None:
     """Initialise and run ``master`` for at most ``steps``; the error text, or None.
 
     Any failure, an interrupt included, ends the run with its record kept. A controller that has
@@ -121,6 +129,8 @@ def run_master(master: Master, steps: int, controller: ControllerBlock | None = 
             except Exception as exc:
                 error = error or f"{type(exc).__name__}: {exc}"
     if error is None and controller is not None and len(controller.records) < controller.iterations:
-        error = (f"the run stopped at its step limit ({steps} steps) after {len(controller.records)} of "
-                 f"{controller.iterations} iterations")
+        error = (
+            f"the run stopped at its step limit ({steps} steps) after {len(controller.records)} of "
+            f"{controller.iterations} iterations"
+        )
     return error

@@ -48,10 +48,13 @@ class Budget:
         return None if self.columns is None else self.rows * self.columns * CSV_BYTES_PER_VALUE
 
     def figures(self) -> str:
-        size = (f" x {self.columns} columns, about {_bytes(self.record_bytes)} as CSV"
-                if self.columns is not None else "")
-        return (f"expected {_count(self.steps)} steps ({self.how}), at most {_count(self.bound)}; "
-                f"record about {_count(self.rows)} rows{size}")
+        size = (
+            f" x {self.columns} columns, about {_bytes(self.record_bytes)} as CSV" if self.columns is not None else ""
+        )
+        return (
+            f"expected {_count(self.steps)} steps ({self.how}), at most {_count(self.bound)}; "
+            f"record about {_count(self.rows)} rows{size}"
+        )
 
 
 def _count(n: float) -> str:
@@ -71,8 +74,14 @@ def path_length_m(scenario: Scenario, samples: int = 2001) -> float:
     return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
 
 
-def scenario_budget(scenario: Scenario, file: str, step_s: float | None = None, step_key: str = "simulation.step_s",
-                    record_every: int = 1, columns: int | None = None) -> Budget:
+def scenario_budget(
+    scenario: Scenario,
+    file: str,
+    step_s: float | None = None,
+    step_key: str = "simulation.step_s",
+    record_every: int = 1,
+    columns: int | None = None,
+) -> Budget:
     """Budget of one method's run of ``scenario`` (its iterations) at ``step_s`` (default: the scenario's)."""
     h = scenario.simulation.step_s if step_s is None else step_s
     w, p, n = scenario.waypoints, scenario.planner, scenario.scenario.iterations
@@ -81,20 +90,30 @@ def scenario_budget(scenario: Scenario, file: str, step_s: float | None = None, 
     steps = n * per_iteration_s / h
     sim = scenario.simulation.model_copy(update={"step_s": h})
     bound = max_steps(scenario.model_copy(update={"simulation": sim}))
-    how = (f"iterations = {n}, each about {per_iteration_s:.4g} s: {length:.4g} m at {p.speed_m_per_s:g} m/s and "
-           f"{w.length_m:.4g} m back at {p.return_speed_m_per_s:g} m/s, step_s = {h:g} s")
+    how = (
+        f"iterations = {n}, each about {per_iteration_s:.4g} s: {length:.4g} m at {p.speed_m_per_s:g} m/s and "
+        f"{w.length_m:.4g} m back at {p.return_speed_m_per_s:g} m/s, step_s = {h:g} s"
+    )
     return Budget(file, step_key, h, steps, bound, how, record_every, columns)
 
 
-def system_budget(spec, scenario: Scenario | None, file: str, iterations: int | None = None,
-                  columns: int | None = None) -> Budget:
+def system_budget(
+    spec, scenario: Scenario | None, file: str, iterations: int | None = None, columns: int | None = None
+) -> Budget:
     """Budget of a system file's run (``spec``: a validated SystemFile; ``scenario``: its scenario, if any)."""
     meta = spec.system
     if not spec.has_controller or scenario is None:
         steps = meta.stop_time_s / meta.step_s
-        return Budget(file, "system.stop_time_s", meta.stop_time_s, steps, math.ceil(steps),
-                      f"stop_time_s = {meta.stop_time_s:g} s at step_s = {meta.step_s:g} s",
-                      meta.record_every_steps, columns)
+        return Budget(
+            file,
+            "system.stop_time_s",
+            meta.stop_time_s,
+            steps,
+            math.ceil(steps),
+            f"stop_time_s = {meta.stop_time_s:g} s at step_s = {meta.step_s:g} s",
+            meta.record_every_steps,
+            columns,
+        )
     n = iterations or meta.iterations or scenario.scenario.iterations
     scenario = scenario.model_copy(update={"scenario": scenario.scenario.model_copy(update={"iterations": n})})
     return scenario_budget(scenario, file, meta.step_s, "system.step_s", meta.record_every_steps, columns)
@@ -111,8 +130,15 @@ def check_budget(budget: Budget, limit: int | None = None, runs: int = 1) -> Bud
     limit = DEFAULT_MAX_STEPS if limit is None else limit
     if not budget.steps <= limit:
         each = f" per run ({runs} runs)" if runs > 1 else ""
-        override = (f"pass --max-steps {math.ceil(budget.steps)} to run it anyway, or change {budget.key}"
-                    if math.isfinite(budget.steps) else f"change {budget.key}")
-        raise ConfigError(budget.file, budget.key, budget.value,
-                          f"the run is too long: {budget.figures()}{each}; the limit is {_count(limit)} steps: {override}")
+        override = (
+            f"pass --max-steps {math.ceil(budget.steps)} to run it anyway, or change {budget.key}"
+            if math.isfinite(budget.steps)
+            else f"change {budget.key}"
+        )
+        raise ConfigError(
+            budget.file,
+            budget.key,
+            budget.value,
+            f"the run is too long: {budget.figures()}{each}; the limit is {_count(limit)} steps: {override}",
+        )
     return budget

@@ -23,16 +23,27 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Mapping
 
 from ..components.protocol import Component, ComponentDescription, Port
 from ..config.values import check_parameters as check_value_types
 from ..errors import ConfigError
 
-__all__ = ["BUILTIN", "PROVIDERS", "BuildContext", "ModelEntry", "build_component", "check_parameters",
-           "describe", "lookup", "models", "register", "register_factory"]
+__all__ = [
+    "BUILTIN",
+    "PROVIDERS",
+    "BuildContext",
+    "ModelEntry",
+    "build_component",
+    "check_parameters",
+    "describe",
+    "lookup",
+    "models",
+    "register",
+    "register_factory",
+]
 
 
 @dataclass(frozen=True)
@@ -84,8 +95,14 @@ def _controller_entry() -> ModelEntry:
     def factory(name: str, params: dict, ctx: BuildContext) -> Component:
         return make_controller(ctx.scenario, ctx.method, ctx.step_s, name=name)
 
-    return ModelEntry("python", "controller", _description("reference"), factory, needs_scenario=True,
-                      parameters_note="the controller takes its parameters from the scenario file")
+    return ModelEntry(
+        "python",
+        "controller",
+        _description("reference"),
+        factory,
+        needs_scenario=True,
+        parameters_note="the controller takes its parameters from the scenario file",
+    )
 
 
 _SPECIAL: dict[tuple[str, str], Callable[[], ModelEntry]] = {("python", "controller"): _controller_entry}
@@ -93,20 +110,29 @@ _SPECIAL: dict[tuple[str, str], Callable[[], ModelEntry]] = {("python", "control
 
 def register(kind: str, model: str, cls: type, needs_scenario: bool = False) -> type:
     """Register a class following the constructor contract; returns it (usable as a decorator helper)."""
+
     def factory(name: str, params: dict, ctx: BuildContext) -> Component:
         return cls(name, **params)
 
-    register_factory(kind, model, cls.description, factory, needs_scenario,
-                     renamed=getattr(cls, "renamed_parameters", {}))
+    register_factory(
+        kind, model, cls.description, factory, needs_scenario, renamed=getattr(cls, "renamed_parameters", {})
+    )
     return cls
 
 
-def register_factory(kind: str, model: str, description: ComponentDescription, factory: Factory,
-                     needs_scenario: bool = False, parameters_note: str = "",
-                     renamed: Mapping[str, str] | None = None) -> None:
+def register_factory(
+    kind: str,
+    model: str,
+    description: ComponentDescription,
+    factory: Factory,
+    needs_scenario: bool = False,
+    parameters_note: str = "",
+    renamed: Mapping[str, str] | None = None,
+) -> None:
     """Register ``factory(name, parameters, context)`` for (kind, model); a second registration replaces the first."""
-    _entries[(kind, model)] = ModelEntry(kind, model, description, factory, needs_scenario, parameters_note,
-                                         dict(renamed or {}))
+    _entries[(kind, model)] = ModelEntry(
+        kind, model, description, factory, needs_scenario, parameters_note, dict(renamed or {})
+    )
 
 
 def _load_provider(kind: str) -> None:
@@ -149,8 +175,13 @@ def lookup(kind: str, model: str, file: str = "<system>", key: str = "model", ba
     if (kind, model) in _entries:  # registered by its provider just now
         return _entries[(kind, model)]
     if not known:
-        raise ConfigError(file, key, model, f"no {kind} models are available in this version"
-                          + (f" (they come with {PROVIDERS[kind]})" if kind in PROVIDERS else ""))
+        raise ConfigError(
+            file,
+            key,
+            model,
+            f"no {kind} models are available in this version"
+            + (f" (they come with {PROVIDERS[kind]})" if kind in PROVIDERS else ""),
+        )
     raise ConfigError(file, key, model, f"{kind} models are {known}")
 
 
@@ -164,7 +195,9 @@ def _fmu_entry(model: str, file: str, key: str, base: Path) -> ModelEntry:
     else:
         path = (base / model).resolve()
         if not path.is_file():
-            raise ConfigError(file, key, model, f"an FMU of ours ({', '.join(model_names())}) or the path of a .fmu file")
+            raise ConfigError(
+                file, key, model, f"an FMU of ours ({', '.join(model_names())}) or the path of a .fmu file"
+            )
     info = load_fmu_of(file, key, model, path)  # a bad FMU file: one line naming the system file and key
     types = {v.name: v.type for v in info.variables.values()}  # FMI types: a Boolean takes true/false, a Real a number
     ranges = {v.name: (v.min, v.max) for v in info.model_description.modelVariables if v.causality == "parameter"}
@@ -173,8 +206,9 @@ def _fmu_entry(model: str, file: str, key: str, base: Path) -> ModelEntry:
         lo, hi = ranges.get(port.name, (None, None))
         return dataclasses.replace(port, min=None if lo is None else float(lo), max=None if hi is None else float(hi))
 
-    desc = dataclasses.replace(info.description, parameters=tuple(ranged(p) for p in info.description.parameters),
-                               _index={})
+    desc = dataclasses.replace(
+        info.description, parameters=tuple(ranged(p) for p in info.description.parameters), _index={}
+    )
 
     def factory(name: str, params: dict, ctx: BuildContext) -> Component:
         comp = FmuComponent(name, path)
@@ -190,8 +224,15 @@ def describe(kind: str, model: str, file: str = "<system>", base: Path | None = 
     return lookup(kind, model, file, base=base).description
 
 
-def check_parameters(given: Mapping[str, object], description: ComponentDescription, file: str, where: str,
-                     what: str, note: str = "", renamed: Mapping[str, str] | None = None) -> None:
+def check_parameters(
+    given: Mapping[str, object],
+    description: ComponentDescription,
+    file: str,
+    where: str,
+    what: str,
+    note: str = "",
+    renamed: Mapping[str, str] | None = None,
+) -> None:
     """Names declared; values of parameters with a declared range: numbers within it."""
     ports = {p.name: p for p in description.parameters}
     for key, value in given.items():
@@ -199,7 +240,9 @@ def check_parameters(given: Mapping[str, object], description: ComponentDescript
         if port is None and renamed and key in renamed:
             raise ConfigError(file, f"{where}.{key}", value, f"renamed to {renamed[key]}")
         if port is None:
-            raise ConfigError(file, f"{where}.{key}", value, note or f"not a parameter of {what}; parameters: {list(ports)}")
+            raise ConfigError(
+                file, f"{where}.{key}", value, note or f"not a parameter of {what}; parameters: {list(ports)}"
+            )
         if port.min is None and port.max is None:
             continue
         number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
@@ -209,20 +252,28 @@ def check_parameters(given: Mapping[str, object], description: ComponentDescript
         if not number or not lo <= value <= hi or (integer and value != int(value)):
             unit = f" {port.unit}" if port.unit not in ("", "1") else ""
             kind = "an integer" if integer else "a number"
-            raise ConfigError(file, f"{where}.{key}", value,
-                              f"must be {kind} in [{lo:g}, {hi:g}]{unit} (the declared range of {what})")
+            raise ConfigError(
+                file,
+                f"{where}.{key}",
+                value,
+                f"must be {kind} in [{lo:g}, {hi:g}]{unit} (the declared range of {what})",
+            )
 
 
-def build_component(name: str, kind: str, model: str, given: Mapping[str, object], bindings: Mapping[str, float],
-                    ctx: BuildContext) -> Component:
+def build_component(
+    name: str, kind: str, model: str, given: Mapping[str, object], bindings: Mapping[str, float], ctx: BuildContext
+) -> Component:
     """Check, bind, default and build the component ``name`` of a system file (the one path for every slot)."""
     where = f"components.{name}"
     entry = lookup(kind, model, ctx.file, f"{where}.model", ctx.base)
     what = f"FMU '{entry.model}'" if kind == "fmu" else f"{kind} model '{model}'"
     if entry.needs_scenario and ctx.scenario is None:
-        raise ConfigError(ctx.file, "system.scenario", None, f"required: {what} ('{name}') takes its values from the scenario")
-    check_parameters(given, entry.description, ctx.file, f"{where}.parameters", what, entry.parameters_note,
-                     entry.renamed)
+        raise ConfigError(
+            ctx.file, "system.scenario", None, f"required: {what} ('{name}') takes its values from the scenario"
+        )
+    check_parameters(
+        given, entry.description, ctx.file, f"{where}.parameters", what, entry.parameters_note, entry.renamed
+    )
     check_value_types(ctx.file, f"{where}.parameters", given, entry.description.parameters)  # typed as written
     declared = [p for p in entry.description.parameters]
     params = {p.name: p.start for p in declared if p.start is not None and kind != "fmu"}  # FMUs keep their own starts
