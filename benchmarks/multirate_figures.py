@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(system_file: Path, base_rate: bool, iterations: int | None) -> None:
     from wpl_mbd.assembly import load_system
-    from wpl_mbd.reproduce import method_metrics
+    from wpl_mbd.report.metrics import method_metrics
 
     built = load_system(system_file, iterations=iterations, base_rate=base_rate)
     rates = ", ".join(f"{n} {built.spec.component_step_s(n) * 1e3:g} ms" for n in built.spec.components)

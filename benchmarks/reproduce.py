@@ -9,7 +9,8 @@ import tempfile
 import time
 
 from wpl_mbd.config import load_scenario
-from wpl_mbd.reproduce import run_methods, write_results
+from wpl_mbd.report.results import write_results
+from wpl_mbd.reproduce import run_methods
 
 
 def main() -> None:

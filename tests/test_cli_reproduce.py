@@ -1,6 +1,8 @@
 """`wpl-mbd reproduce` and `simulate` end to end, as a user runs them."""
 
+import importlib.metadata
 import json
+import re
 import subprocess
 import sys
 
@@ -107,11 +109,81 @@ def test_bad_scenario_is_rejected_before_any_work(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_help_of_every_command():
-    for args in (["--help"], ["reproduce", "--help"], ["simulate", "--help"]):
-        proc = subprocess.run([sys.executable, "-m", "wpl_mbd.cli", *args], capture_output=True, text=True)
-        assert proc.returncode == 0 and "usage: wpl-mbd" in proc.stdout
-    assert (
-        "reproduce"
-        in subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "--help"], capture_output=True, text=True).stdout
+COMMANDS = (
+    "reproduce",
+    "simulate",
+    "report",
+    "check",
+    "build-fmus",
+    "new-model",
+    "export-ssp",
+    "analyze",
+    "crosscheck",
+    "sweep",
+    "hil",
+)
+
+
+def _out(capsys, monkeypatch, *args: str) -> str:
+    """What ``wpl-mbd ARGS`` (ending in --help or --version) prints, 80 columns wide."""
+    monkeypatch.setenv("COLUMNS", "80")
+    with pytest.raises(SystemExit) as end:
+        main(list(args))
+    assert end.value.code == 0, args
+    return capsys.readouterr().out
+
+
+def _positionals(text: str) -> str:
+    """The positional-arguments section of a help text, its whitespace collapsed."""
+    return " ".join(text.split("positional arguments:\n", 1)[1].split("\n\n", 1)[0].split())
+
+
+def test_help_of_every_command(capsys, monkeypatch):
+    proc = subprocess.run([sys.executable, "-m", "wpl_mbd.cli", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage: wpl-mbd ")
+    for args in ([], *([c] for c in COMMANDS), ["hil", "run"], ["hil", "ft300-sim"], ["hil", "sawyer-twin"]):
+        text = _out(capsys, monkeypatch, *args, "--help")
+        assert text.startswith(" ".join(["usage: wpl-mbd", *args])), args
+        if args and args != ["hil"]:
+            assert "--no-progress" in text, args
+
+
+def test_top_level_help_lists_every_command_with_a_one_line_summary(capsys, monkeypatch):
+    text = _out(capsys, monkeypatch, "--help")
+    block = text.split("  COMMAND\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    listed = [re.fullmatch(r"    (\S+) +(\S.*)", line) for line in block]
+    assert all(listed), block  # every line a command and its summary: none wraps onto a second line
+    assert [m[1] for m in listed] == list(COMMANDS)
+    description = " ".join(text.split("positional arguments")[0].split())
+    for word in ("reproduce", "simulate", "analyse", "cross-check", "studies", "hardware in the loop"):
+        assert word in description
+    block = _out(capsys, monkeypatch, "hil", "--help").split("  HIL_COMMAND\n", 1)[1].split("\n\n", 1)[0]
+    assert [re.fullmatch(r"    (\S+) +\S.*", line)[1] for line in block.splitlines()] == [
+        "run",
+        "ft300-sim",
+        "sawyer-twin",
+    ]
+
+
+def test_positional_arguments_are_named_for_what_they_take(capsys, monkeypatch):
+    def positionals(*command: str) -> str:
+        return _positionals(_out(capsys, monkeypatch, *command, "--help"))
+
+    assert positionals("simulate").startswith(
+        "FILE scenario file (models/paper-sim.toml), scenario name or system file (models/systems/NAME.toml)"
     )
+    assert positionals("reproduce").startswith("SCENARIO scenario name in models/ (e.g. paper-sim) or scenario file")
+    assert positionals("analyze").startswith("FILE scenario file (models/paper-experiment.toml), scenario name or")
+    assert positionals("crosscheck").startswith("FILE scenario file, scenario name (paper-sim) or system file")
+    assert positionals("check").startswith("FILE scenario file, scenario name or system file")
+    assert positionals("export-ssp").startswith("SYSTEM_FILE system file of FMUs only")
+    assert positionals("report").startswith("RUN_DIR run folder")
+    assert positionals("sweep").startswith("STUDY study file")
+    assert positionals("hil", "run").startswith("SYSTEM_FILE system file with hil slots")
+
+
+def test_version(capsys, monkeypatch):
+    from wpl_mbd import __version__
+
+    text = _out(capsys, monkeypatch, "--version")
+    assert text == f"wpl-mbd {importlib.metadata.version('wpl-mbd')}\n" == f"wpl-mbd {__version__}\n"

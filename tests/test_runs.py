@@ -19,7 +19,7 @@ from wpl_mbd.assembly import run_method
 from wpl_mbd.cli import main
 from wpl_mbd.config import load_scenario, models_dir
 from wpl_mbd.errors import OutputError
-from wpl_mbd.reproduce import method_metrics
+from wpl_mbd.report.metrics import method_metrics
 from wpl_mbd.runs import Interrupted, RunFolder, deferred_interrupts, read_timeseries
 from wpl_mbd.runs.stream import MAX_ROWS, TimeseriesWriter
 

@@ -7,7 +7,7 @@ import pytest
 from studies_helpers import PAPER_SIM, PYTHON_SYSTEM, write_study
 
 from wpl_mbd.assembly import load_system
-from wpl_mbd.reproduce import method_metrics
+from wpl_mbd.report.metrics import method_metrics
 from wpl_mbd.studies.cases import expand
 from wpl_mbd.studies.dataset import read_dataset
 from wpl_mbd.studies.sweep import run_study

@@ -6,14 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from . import progress as progress_
 from .errors import OutputError, WplError
-from .learning import METHOD_NAMES
 
 
 def _scenario(args):
     from .config.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.file)
     if getattr(args, "iterations", None):
         scenario = scenario.model_copy(
             update={"scenario": scenario.scenario.model_copy(update={"iterations": args.iterations})}
@@ -86,8 +86,8 @@ def _record_bytes(rows: int, columns: int) -> int:
 def _run_scenario_methods(args, scenario, methods: tuple[str, ...], default_out: str) -> int:
     from .assembly import build_system, max_steps
     from .config.scenario import resolve_scenario
+    from .report.session import RunSession
     from .reproduce import run_methods
-    from .runs import RunSession
 
     out, default = _out(args, default_out)
     columns = 1 + sum(len(c.description.outputs) for c in build_system(scenario, methods[0])[0].components.values())
@@ -97,12 +97,12 @@ def _run_scenario_methods(args, scenario, methods: tuple[str, ...], default_out:
         _command(args),
         "scenario",
         config,
-        inputs=[resolve_scenario(args.scenario)],
+        inputs=[resolve_scenario(args.file)],
         overwrite=args.overwrite,
         replace_previous=default,
         estimate_bytes=len(methods) * _record_bytes(max_steps(scenario), columns),
     ) as session:
-        runs = run_methods(scenario, methods, progress=not args.no_progress, session=session)
+        runs = run_methods(scenario, methods, progress=args.progress, session=session)
         metrics = session.close(_run_error(runs))
     return _report(metrics, out)
 
@@ -111,10 +111,12 @@ def _check_scenario_budget(args, scenario, runs: int = 1) -> None:
     from .assembly.budget import check_budget, scenario_budget
     from .config.scenario import resolve_scenario
 
-    check_budget(scenario_budget(scenario, str(resolve_scenario(args.scenario))), args.max_steps, runs)
+    check_budget(scenario_budget(scenario, str(resolve_scenario(args.file))), args.max_steps, runs)
 
 
 def cmd_reproduce(args) -> int:
+    from .learning import METHOD_NAMES
+
     scenario = _scenario(args)
     _check_scenario_budget(args, scenario, len(METHOD_NAMES))
     for method in METHOD_NAMES:
@@ -125,11 +127,11 @@ def cmd_reproduce(args) -> int:
 def cmd_simulate(args) -> int:
     from .config.scenario import scenario_or_system
 
-    if scenario_or_system(args.scenario) == "system":
+    if scenario_or_system(args.file) == "system":
         return _simulate_system(args)
     if args.users is not None:
         raise WplError(
-            f"--users runs simulated users of a system file; {args.scenario} is a scenario file "
+            f"--users runs simulated users of a system file; {args.file} is a scenario file "
             "(e.g. models/systems/paper-experiment.toml is a system file)"
         )
     scenario = _scenario(args)
@@ -150,22 +152,20 @@ def _system_config(built) -> dict:
 
 
 def _simulate_system(args) -> int:
-    from tqdm import tqdm
-
     from .assembly import load_system
     from .assembly.budget import built_budget, check_budget
     from .config.system_file import load_system_file
-    from .runs import RunSession
+    from .report.session import RunSession
 
     if args.users:  # each user process builds its own system
         return _simulate_users(args)
     built = load_system(
-        args.scenario, method=args.method, iterations=args.iterations, base_rate=getattr(args, "base_rate", False)
+        args.file, method=args.method, iterations=args.iterations, base_rate=getattr(args, "base_rate", False)
     )
     check_budget(built_budget(built), args.max_steps)
     name = built.spec.system.name
     out, default = _out(args, f"results/{name}")
-    _, scenario_file = load_system_file(args.scenario)
+    _, scenario_file = load_system_file(args.file)
     fmus = [c.info.path for c in built.system.components.values() if hasattr(c, "info")]
     columns = 1 + sum(len(c.description.outputs) for c in built.system.components.values())
     rows = built._steps() // built.spec.system.record_every_steps + 2
@@ -175,7 +175,7 @@ def _simulate_system(args) -> int:
         _command(args),
         kind,
         _system_config(built),
-        inputs=[args.scenario, *([scenario_file] if scenario_file else []), *fmus],
+        inputs=[args.file, *([scenario_file] if scenario_file else []), *fmus],
         overwrite=args.overwrite,
         replace_previous=default,
         estimate_bytes=_record_bytes(rows, columns),
@@ -191,13 +191,10 @@ def _simulate_system(args) -> int:
             return 1 if run.error else 0
         human = built.spec.components.get("human")
         k = human.parameters.get("stiffness_N_per_m") if human is not None else None
-        warn_if_divergent(built.scenario, built.method, float(k) if isinstance(k, (int, float)) else None)
-        with tqdm(total=built.iterations, unit="iteration", desc=name, disable=args.no_progress) as bar:
-
-            def tick(n: int) -> None:
-                bar.update(n - bar.n)
-
-            run = built.run(progress=tick, recording=session.recording(built.method))
+        if built.method is not None:
+            warn_if_divergent(built.scenario, built.method, float(k) if isinstance(k, (int, float)) else None)
+        with args.progress.iterations(built.iterations, name) as bar:
+            run = built.run(progress=bar.run(built.method, built.iterations), recording=session.recording(built.method))
         _write_text_signals(run, out)
         session.method_done(run)
         metrics = session.close(run.error)
@@ -216,7 +213,8 @@ def _write_text_signals(run, out: Path) -> None:
 
 
 def cmd_report(args) -> int:
-    from .runs import Manifest, RunFolder, rebuild
+    from .report.results import rebuild
+    from .runs import Manifest, RunFolder
 
     folder = RunFolder.lock_existing(args.dir, _command(args))
     try:
@@ -278,9 +276,14 @@ def cmd_build_fmus(args) -> int:
 
     from .fmu_build import CompilerWarning
 
+    names = args.names or model_names()
+    stage = args.progress.stages(len(names), "build-fmus", "FMU")
+    built = {}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CompilerWarning)
-        built = build_fmus(args.names or None, args.out, args.force)
+        for name in names:
+            stage(name)
+            built.update(build_fmus([name], args.out, args.force))
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     for name, path in built.items():
@@ -328,14 +331,17 @@ def _analysis_out(args, scenario) -> Path:
 
 
 def cmd_analyze(args) -> int:
-    from .analysis.report import analyze, check_convergence
+    from .analysis.report import STAGES, analyze, check_convergence
     from .config.system_file import is_system_file
 
-    if is_system_file(args.scenario):
+    system = is_system_file(args.file)
+    stage = args.progress.stages(len(STAGES) + system, "analyze")
+    if system:
         from .analysis.from_system_file import system_analysis_params
         from .config.scenario import models_dir
 
-        params, _, extra = system_analysis_params(args.scenario)
+        stage("reading the system's components (DART task-space mass along the path)")
+        params, _, extra = system_analysis_params(args.file)
         name = extra["built"].spec.system.name
         out = Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / f"{name}-system"
     else:
@@ -344,7 +350,7 @@ def cmd_analyze(args) -> int:
         scenario = _scenario(args)
         out = _analysis_out(args, scenario)
         params = analysis_params(scenario)
-    result = analyze(params, out)
+    result = analyze(params, out, stage=stage)
     converges, _, message = check_convergence(params.lambda_, params.K_h)
     bar = "!" * 78
     for w in result["warnings"]:
@@ -406,26 +412,27 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_crosscheck(args) -> int:
-    from .analysis.crosscheck import crosscheck, write_crosscheck
+    from .analysis.crosscheck import STAGES, crosscheck, write_crosscheck
     from .config.system_file import is_system_file
 
-    if is_system_file(args.scenario):
+    if is_system_file(args.file):
+        from .analysis.crosscheck_system import STAGES as SYSTEM_STAGES
         from .analysis.crosscheck_system import crosscheck_system, write_crosscheck_system
         from .config.scenario import models_dir
         from .config.system_file import load_system_file
 
-        spec, _ = load_system_file(args.scenario)
+        spec, _ = load_system_file(args.file)
         out = (
             Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / f"{spec.system.name}-system"
         )
-        result = crosscheck_system(args.scenario)
+        result = crosscheck_system(args.file, stage=args.progress.stages(len(SYSTEM_STAGES), "crosscheck"))
         path = write_crosscheck_system(result, out)
         print(path.read_text())
         print(f"written to {path}")
         return 0
     scenario = _scenario(args)
     out = _analysis_out(args, scenario)
-    result = crosscheck(scenario)
+    result = crosscheck(scenario, stage=args.progress.stages(len(STAGES), "crosscheck"))
     path = write_crosscheck(scenario.scenario.name, result, out)
     print(path.read_text())
     print(f"written to {path}")
@@ -434,72 +441,50 @@ def cmd_crosscheck(args) -> int:
 
 def _simulate_users(args) -> int:
     """``simulate SYSTEM --users K``: the study models/studies/three-users.toml (Fig. 9), on SYSTEM."""
-    from .assembly.budget import check_budget, system_budget
-    from .config.scenario import load_scenario
-    from .config.system_file import load_system_file
-    from .studies.users import users_study
+    from .studies.command import sweep_command
 
-    spec, scenario_path = load_system_file(args.scenario)  # validated before any process starts
-    if not spec.has_controller:
-        raise WplError(f"--users needs a system with a controller; {args.scenario} has none")
-    study = users_study(args.scenario, args.users, method=args.method, iterations=args.iterations)
-    check_budget(
-        system_budget(spec, load_scenario(scenario_path), str(args.scenario), args.iterations),
-        args.max_steps,
-        len(study.cases),
-    )
-    out = Path(args.out or f"results/{study.name}")
-    return _run_sweep(study, out, None, None, None, args.no_progress)
+    def setup():
+        from .assembly.budget import check_budget, system_budget
+        from .config.scenario import load_scenario
+        from .config.system_file import load_system_file
+        from .studies.users import users_study
 
-
-def _run_sweep(study, out: Path, workers, scheduler, limit, no_progress: bool, retry_failed: bool = False) -> int:
-    from .studies.summary import write_summary
-    from .studies.sweep import run_study
-
-    try:
-        outcome = run_study(
-            study,
-            out,
-            workers=workers,
-            scheduler=scheduler,
-            limit=limit,
-            progress=not no_progress,
-            retry_failed=retry_failed,
+        spec, scenario_path = load_system_file(args.file)  # validated before any process starts
+        if not spec.has_controller or scenario_path is None:  # a controller requires a scenario (load_system_file)
+            raise WplError(f"--users needs a system with a controller; {args.file} has none")
+        study = users_study(args.file, args.users, method=args.method, iterations=args.iterations)
+        check_budget(
+            system_budget(spec, load_scenario(scenario_path), str(args.file), args.iterations),
+            args.max_steps,
+            len(study.cases),
         )
-    except KeyboardInterrupt:
-        from .studies.dataset import Dataset
+        return study, Path(args.out or f"results/{study.name}")
 
-        done = len(Dataset(out, study).done())
-        print(
-            f"interrupted: {done} of {len(study.cases)} cases are in {out / 'cases'}; run the same command to resume",
-            file=sys.stderr,
-        )
-        return 130
-    path = write_summary(study, out)
-    print(
-        f"{study.name}: {outcome.total} cases, {outcome.skipped} already done, {outcome.ran} run now, "
-        f"{outcome.failed} of them failed; dataset {out / 'cases'}, summary {path}"
-    )
-    return 1 if outcome.failed else 0
+    return sweep_command(setup, progress=args.progress)  # a Ctrl-C or SIGTERM at any moment: exit 130
 
 
 def cmd_sweep(args) -> int:
-    from .studies.cases import check_budgets, expand
+    from .studies.command import sweep_command
 
-    if args.scheduler:  # a bad address is an error before the study is built
-        from .studies.executors import DaskCluster
+    def setup():
+        from .studies.cases import check_budgets, expand
 
-        DaskCluster(args.scheduler, args.workers)
-    study = expand(args.study)  # validated and pre-built before any case runs
-    out = Path(args.out or f"results/studies/{study.name}")
-    if not args.summarize:
+        if args.scheduler:  # a bad address is an error before the study is built
+            from .studies.executors import DaskCluster
+
+            DaskCluster(args.scheduler, args.workers)
+        study = expand(args.study)  # validated and pre-built before any case runs
+        out = Path(args.out or f"results/studies/{study.name}")
+        if args.summarize:
+            from .studies.summary import write_summary
+
+            print(f"summary written to {write_summary(study, out)}")
+            return None
         check_budgets(study, args.max_steps)  # every case's length, before any case runs
-    if args.summarize:
-        from .studies.summary import write_summary
+        return study, out
 
-        print(f"summary written to {write_summary(study, out)}")
-        return 0
-    return _run_sweep(study, out, args.workers, args.scheduler, args.limit, args.no_progress, args.retry_failed)
+    # a Ctrl-C or SIGTERM at any moment: exit 130 (docs/studies.md)
+    return sweep_command(setup, args.workers, args.scheduler, args.limit, args.progress, args.retry_failed)
 
 
 def _max_steps_option(p) -> None:
@@ -514,24 +499,51 @@ def _max_steps_option(p) -> None:
     )
 
 
+def _version() -> str:
+    """The installed package's version (its metadata), else ``wpl_mbd.__version__``."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("wpl-mbd")
+    except PackageNotFoundError:
+        from .version import __version__
+
+        return __version__
+
+
+class CommandListFormatter(argparse.HelpFormatter):
+    """Help with each command's summary on its name's line (names up to 12 characters)."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, max_help_position=18)
+        self._action_max_length = 16  # argparse leaves the commands' indentation out of its own estimate
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .learning import METHOD_NAMES
+
     parser = argparse.ArgumentParser(
         prog="wpl-mbd",
-        description="Waypoint path learning (Adam + ILC) for physical human-robot interaction: "
-        "reproduce the paper, simulate scenarios.",
+        description="Model-based design for waypoint path learning (Adam + ILC) in physical human-robot "
+        "interaction: reproduce the paper, simulate scenarios and co-simulated systems (FMUs, DART), "
+        "analyse and cross-check the learning and the interaction loop, run studies, run the hardware "
+        "in the loop.",
+        epilog="wpl-mbd COMMAND --help gives a command's arguments; README.md (Use) has examples.",
+        formatter_class=CommandListFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser(
         "reproduce",
-        help="run all four methods on a scenario and compare with the paper",
+        help="run the four methods on a scenario, compare with the paper",
         description="Run proposed, adam, ilc and none on SCENARIO and write metrics.json, "
         "time series (CSV), Fig. 4/5a/5b (PNG) and comparison.md into --out.",
     )
-    p.add_argument("scenario", help="scenario name in models/ (e.g. paper-sim) or a path to a .toml file")
+    p.add_argument("file", metavar="SCENARIO", help="scenario name in models/ (e.g. paper-sim) or scenario file")
     p.add_argument("--out", help="output folder (default results/<scenario>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
-    p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+    progress_.add_option(p)
     p.add_argument(
         "--overwrite",
         action="store_true",
@@ -542,13 +554,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "simulate",
-        help="run one method on a scenario file or a co-simulated system file",
+        help="run one method on a scenario, or a co-simulated system",
         description="Run one METHOD on a scenario file (plain-Python parts) and write metrics.json, "
         "the time series and Fig. 4 into --out; or run a system file "
         "(models/systems/*.toml: FMUs, DART, Python components) and write metrics.json, "
         "the time series, Fig. 7a, 8a, 9 and Table II.",
     )
-    p.add_argument("scenario", help="scenario file (models/paper-sim.toml) or system file (models/systems/NAME.toml)")
+    p.add_argument(
+        "file",
+        metavar="FILE",
+        help="scenario file (models/paper-sim.toml), scenario name or system file (models/systems/NAME.toml)",
+    )
     p.add_argument(
         "--method",
         choices=METHOD_NAMES,
@@ -563,7 +579,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", help="output folder (default results/<scenario>-<method>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
-    p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+    progress_.add_option(p)
     p.add_argument(
         "--overwrite",
         action="store_true",
@@ -579,52 +595,58 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "report",
-        help="rebuild metrics, tables and figures of a run folder, finished or not",
+        help="rebuild metrics, figures, tables of a run folder",
         description="Rebuild metrics.json, the figures and tables of a run folder from its "
         "run.json, time series and iteration records: after a finished run the same "
         "files; after a killed or crashed one (status still running) what it recorded "
         "up to its last flush, marked unfinished.",
     )
-    p.add_argument("dir", help="run folder (holds run.json)")
+    p.add_argument("dir", metavar="RUN_DIR", help="run folder (holds run.json), finished or not")
+    progress_.add_option(p)
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
         "check",
-        help="validate a scenario or system file and its step budget, without running it",
+        help="validate a scenario or system file, print its step budget",
         description="Validate FILE (a scenario file, or a system file with its scenario, whose "
         "components are built but not run) and print the expected steps and record "
         "size; exit status 2 with a one-line error naming the file and key otherwise.",
     )
-    p.add_argument("file", help="scenario name or file, or system file")
+    p.add_argument("file", metavar="FILE", help="scenario file, scenario name or system file")
     _max_steps_option(p)
+    progress_.add_option(p)
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser(
         "build-fmus",
-        help="compile the FMUs of fmus/ into fmus/build/",
+        help="compile the C FMUs of fmus/ into fmus/build/",
         description="Generate each FMU's modelDescription.xml and C tables from its model.toml, "
         "compile the C FMUs in fmus/ with the system C compiler (-Wall -Wextra; warnings "
         "are printed) into FMI 2.0 co-simulation FMUs (binary + sources) in fmus/build/ "
         "(or --out).",
     )
-    p.add_argument("names", nargs="*", help="FMUs to build (default: all)")
+    p.add_argument("names", nargs="*", metavar="NAME", help="FMUs to build (default: all)")
     p.add_argument("--out", help="output folder (default fmus/build/)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    progress_.add_option(p)
     p.set_defaults(func=cmd_build_fmus)
 
     p = sub.add_parser(
         "new-model",
-        help="write a new human model from an existing one (FMU or Python)",
+        help="write a new human model (FMU or Python) from an existing one",
         description="Copy MODEL (--from) into a new model NAME of --kind fmu (fmus/NAME/) or python "
         "(wpl_mbd/components/NAME.py, registered), with a system file "
         "(models/systems/NAME.toml) and a test (tests/test_NAME.py); it builds, runs "
         "and passes its test before you change its physics. Never overwrites a file.",
     )
-    p.add_argument("name", help="the new model's name, a lower-case identifier (e.g. saturating_spring)")
+    p.add_argument(
+        "name", metavar="NAME", help="the new model's name, a lower-case identifier (e.g. saturating_spring)"
+    )
     p.add_argument("--from", dest="source", default="spring_human", help="the model to copy (default spring_human)")
     p.add_argument(
         "--kind", choices=("fmu", "python"), default="fmu", help="FMU in C or Python component (default fmu)"
     )
+    progress_.add_option(p)
     p.set_defaults(func=cmd_new_model)
 
     p = sub.add_parser(
@@ -634,13 +656,16 @@ def build_parser() -> argparse.ArgumentParser:
         "(SystemStructure.ssd + resources/*.fmu) that other FMI/SSP tools and "
         "fmpy.ssp.simulate_ssp can run.",
     )
-    p.add_argument("system", help="system file, e.g. models/systems/human-sensor-fmu.toml")
+    p.add_argument(
+        "system", metavar="SYSTEM_FILE", help="system file of FMUs only, e.g. models/systems/human-sensor-fmu.toml"
+    )
     p.add_argument("--out", help="output .ssp file (default results/<system>.ssp)")
+    progress_.add_option(p)
     p.set_defaults(func=cmd_export_ssp)
 
     p = sub.add_parser(
         "analyze",
-        help="formal analysis of a scenario's ILC and interaction loop",
+        help="formal analysis: ILC convergence, loop margins, delays",
         description="CasADi checks of the ILC error dynamics (Eq. 13-17), convergence region and "
         "rates (robust range for the [analysis] stiffness interval), dead zone and noise "
         "floor, python-control margins of the interaction loop in both robot modes. "
@@ -648,33 +673,40 @@ def build_parser() -> argparse.ArgumentParser:
         "does not converge.",
     )
     p.add_argument(
-        "scenario",
-        help="scenario name or file (models/paper-experiment.toml), or a system file "
+        "file",
+        metavar="FILE",
+        help="scenario file (models/paper-experiment.toml), scenario name or system file "
         "(models/systems/paper-experiment.toml: values read from its components)",
     )
     p.add_argument("--out", help="output folder (default analysis/reports/<scenario or system>/)")
+    progress_.add_option(p)
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser(
         "crosscheck",
-        help="analysis predictions beside co-simulated runs",
+        help="analysis predictions beside simulated runs",
         description="System file: run its co-simulated components (DART Sawyer, FMUs) and compare "
         "the predicted ILC contraction, closed interaction-loop poles and critical "
         "delays with short runs. Scenario: the ILC-only method on the spring human "
         "(contraction, divergence, noise floor). Writes crosscheck.md and crosscheck.json.",
     )
-    p.add_argument("scenario", help="system file (models/systems/paper-experiment.toml) or scenario (paper-sim)")
+    p.add_argument(
+        "file",
+        metavar="FILE",
+        help="scenario file, scenario name (paper-sim) or system file (models/systems/paper-experiment.toml)",
+    )
     p.add_argument("--out", help="output folder (default analysis/reports/<scenario>/)")
+    progress_.add_option(p)
     p.set_defaults(func=cmd_crosscheck)
 
     p = sub.add_parser(
         "sweep",
-        help="run a study: parameter sweeps, Monte Carlo, model swaps, repetitions",
+        help="run a study: sweeps, Monte Carlo, model swaps, repetitions",
         description="Run the cases of a study file (models/studies/*.toml) that are not yet in --out: "
         "each finished case is appended to a Parquet dataset (out/cases/), so an "
         "interrupted study resumes where it stopped. Writes summary.md and figures.",
     )
-    p.add_argument("study", help="study file, e.g. models/studies/three-users.toml, or a study name")
+    p.add_argument("study", metavar="STUDY", help="study file (e.g. models/studies/three-users.toml) or study name")
     p.add_argument("--out", help="output folder (default results/studies/<study>/)")
     p.add_argument(
         "--workers",
@@ -690,20 +722,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, metavar="N", help="run at most N of the missing cases (in study order)")
     p.add_argument("--retry-failed", action="store_true", help="run the cases recorded as failed again")
     p.add_argument("--summarize", action="store_true", help="only write the summary of what --out holds")
-    p.add_argument("--no-progress", action="store_true", help="do not show a progress bar")
+    progress_.add_option(p)
     _max_steps_option(p)
     p.set_defaults(func=cmd_sweep)
 
     from .hil.cli import add_parser as add_hil_parser
 
-    add_hil_parser(sub)
+    add_hil_parser(sub, CommandListFormatter)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:  # building the parser imports the commands' modules: a Ctrl-C meanwhile is an interrupt too
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
     args.argv = list(sys.argv[1:] if argv is None else argv)
+    args.progress = progress_.Progress(enabled=not getattr(args, "no_progress", False))
     if getattr(args, "iterations", None) is not None and not 1 <= args.iterations <= 1000:
         parser.error(f"--iterations = {args.iterations}: must be in [1, 1000]")
     if getattr(args, "max_steps", None) is not None and args.max_steps < 1:
@@ -719,10 +755,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # outside a run (or held back during its final write)
-        from .assembly.run import interrupt_text
+        return _interrupted(exc)
 
-        print(interrupt_text(exc), file=sys.stderr)
-        return 130
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    from .assembly.run import interrupt_text
+
+    print(interrupt_text(exc), file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

@@ -87,7 +87,7 @@ def _ports(source: str, kind: str, root: Path) -> tuple[list[tuple[str, bool]], 
         decl = load_declaration(root / "fmus" / source)
         inputs = [(v.name, False) for v in decl.variables if v.causality == "input"]
         outputs = [v.name for v in decl.variables if v.causality == "output"]
-        params = [(v.name, v.start) for v in decl.variables if v.causality == "parameter"]
+        params: list[tuple[str, object]] = [(v.name, v.start) for v in decl.variables if v.causality == "parameter"]
         return inputs, outputs, params
     from .assembly import registry
 

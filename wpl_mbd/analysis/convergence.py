@@ -70,7 +70,7 @@ __all__ = [
     "worst_case_contraction_closed_form",
 ]
 
-_IPOPT_OPTS = {
+_IPOPT_OPTS: dict[str, bool | int | float | str] = {
     "ipopt.print_level": 0,
     "print_time": False,
     "ipopt.sb": "yes",
@@ -305,7 +305,7 @@ def _set_nlp(sset: StiffnessSet, name: str, objective):
     Returns ``solve(delta0, v0) -> delta``, the optimum projected back into the set."""
     n, m = sset.n, sset.m
     d, v = ca.SX.sym("delta", m), ca.SX.sym("v", n)
-    K = ca.DM(sset.K0_array())
+    K: ca.DM | ca.SX = ca.DM(sset.K0_array())
     for i, S in enumerate(sset.direction_arrays()):
         K = K + d[i] * ca.DM(S)
     g, lbg, ubg = [ca.dot(v, v)], [1.0], [1.0]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,14 @@ from ..assembly import run_method
 from ..config.scenario import Scenario
 from .convergence import noise_floor
 
+#: what :func:`crosscheck` reports to its ``stage`` callback, in this order
+STAGES = (
+    "contraction per iteration (an ILC run)",
+    "divergence outside the region (an ILC run)",
+    "noise floor (an ILC run with force noise)",
+    "x random walk where scalar K_h breaks (an ILC run)",
+)
+
 
 def _errors(run, path) -> list[np.ndarray]:
     """E_t per iteration: lateral error of the reference waypoints W_t (m)."""
@@ -33,7 +42,7 @@ def _errors(run, path) -> list[np.ndarray]:
 
 
 def _with(scenario: Scenario, iterations: int, learning_rate: float | None = None, axes=None) -> Scenario:
-    update = {"scenario": scenario.scenario.model_copy(update={"iterations": iterations})}
+    update: dict[str, object] = {"scenario": scenario.scenario.model_copy(update={"iterations": iterations})}
     if axes is not None:
         update["learning"] = scenario.learning.model_copy(update={"axes": tuple(axes)})
     if learning_rate is not None:
@@ -52,14 +61,18 @@ def crosscheck(
     noise_iterations: int = 40,
     burn_in: int = 10,
     sigma_N: float | None = None,
+    stage: Callable[[str], None] | None = None,
 ) -> dict:
-    """Run the three checks on ``scenario`` (its spring human K_h, spatial-ILC lambda)."""
+    """Run the checks on ``scenario`` (its spring human K_h, spatial-ILC lambda); ``stage`` is called with
+    each of :data:`STAGES` as it starts."""
+    say = stage or (lambda text: None)
     path = scenario.path.geometry()
     k = scenario.human.stiffness_N_per_m
     lam = scenario.spatial_ilc.learning_rate_m_per_N
     sigma = scenario.analysis.sensor_sigma_N if sigma_N is None else sigma_N
     out: dict = {"K_h_N_per_m": k, "lambda_m_per_N": lam, "lambda_Kh": lam * k}
 
+    say(STAGES[0])
     run = run_method(_with(scenario, iterations), "ilc")
     measured = _ratios(_errors(run, path))
     predicted = abs(1 - lam * k)
@@ -69,6 +82,7 @@ def crosscheck(
         "max_relative_difference": max(abs(m - predicted) / predicted for m in measured),
     }
 
+    say(STAGES[1])
     lam_div = divergent_lambda_Kh / k
     run = run_method(_with(scenario, min(iterations, 5), lam_div), "ilc")
     errors = _errors(run, path)
@@ -83,13 +97,16 @@ def crosscheck(
         "diverges": bool(all(m > 1 for m in measured)),
     }
 
+    say(STAGES[2])
     dense = path.points(int(round((path.x_end_m - path.x_start_m) / scenario.spatial_ilc.spacing_m)) + 1)
     run = run_method(
         _with(scenario, noise_iterations, axes=("y",)), "ilc", force_noise_sigma_N=sigma, initial_waypoints=dense
     )
-    errors = np.array(_errors(run, path)[burn_in:])
-    inner = errors[:, 1:-1]  # the end points sit on the path's ends
-    predicted_std = float(math.sqrt(noise_floor(lam, k, sigma).closed_form_variance_m2))
+    stacked = np.array(_errors(run, path)[burn_in:])
+    inner = stacked[:, 1:-1]  # the end points sit on the path's ends
+    variance = noise_floor(lam, k, sigma).closed_form_variance_m2
+    assert variance is not None  # scalar lambda and K_h: the closed form exists
+    predicted_std = float(math.sqrt(variance))
     measured_std = float(inner.std())
     samples = inner.size
     out["noise_floor"] = {
@@ -101,6 +118,7 @@ def crosscheck(
         "iterations_used": [burn_in + 1, noise_iterations],
     }
 
+    say(STAGES[3])
     run = run_method(
         _with(scenario, noise_iterations, axes=("x", "y")), "ilc", force_noise_sigma_N=sigma, initial_waypoints=dense
     )

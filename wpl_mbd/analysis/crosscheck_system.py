@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import curve_fit
@@ -42,6 +44,14 @@ from . import sampled_data as sd
 from .from_system_file import system_analysis_params
 
 AXES = ("x", "y", "z")
+
+#: what :func:`crosscheck_system` reports to its ``stage`` callback, in this order
+STAGES = (
+    "reading the system's components (DART task-space mass along the path)",
+    "ILC contraction (a co-simulated run, 4 iterations)",
+    "closed interaction-loop poles (a force-step run)",
+    "critical delays (runs at growing delays, bisection)",
+)
 
 
 class ForceStepBench(Component):
@@ -100,6 +110,8 @@ def _bench_run(
 
     spec, scen_path = load_system_file(system_file)
     from ..config.scenario import load_scenario
+
+    assert scen_path is not None  # the system files checked here name their scenario
 
     scenario = load_scenario(scen_path)
     bind = scenario_bindings(scenario)
@@ -320,9 +332,9 @@ def check_delays(
     # (a) reaction delay of the msd human (follow mode): predicted from max |L| of the location
     h = params.human(params.human_stiffness_N_per_m)
     if not h.rigid:
-        d = dl.delay_loops("compliant", params.compliant, h, params.sensor())["human_reaction"]
+        reaction = dl.delay_loops("compliant", params.compliant, h, params.sensor())["human_reaction"]
         w = np.logspace(-1, 4, 4000)
-        Lmax = float(np.max(np.abs(np.polyval(d.Q, 1j * w) / np.polyval(d.P, 1j * w))))
+        Lmax = float(np.max(np.abs(np.polyval(reaction.Q, 1j * w) / np.polyval(reaction.P, 1j * w))))
         stable_all = []
         for delay in (0.15, 0.5, 1.0):
             rec = _bench_run(
@@ -393,7 +405,8 @@ def check_delays(
     if pred is not None:
         # the first unstable delay: upward in steps of pred/8 from pred/2 (stability can switch back at
         # larger delays), then bisection inside the first unstable step
-        lo, hi, lo_ok, hi_ok = 0.5 * pred, None, False, False
+        hi: float | None = None
+        lo, lo_ok, hi_ok = 0.5 * pred, False, False
         lo_ok = not unstable(lo)
         d = lo
         while lo_ok and d < 2.0 * pred:
@@ -431,17 +444,24 @@ def check_delays(
     return {"rows": rows, "runs": runs}
 
 
-def crosscheck_system(system_file, tolerance: float = 0.05) -> dict:
+def crosscheck_system(system_file, tolerance: float = 0.05, stage: Callable[[str], None] | None = None) -> dict:
+    """The predictions of the analysis beside runs of ``system_file``'s components; ``stage`` is called
+    with each of :data:`STAGES` as it starts."""
+    say = stage or (lambda text: None)
     system_file = Path(system_file)
+    say(STAGES[0])
     params, src, extra = system_analysis_params(system_file)
-    out = {
+    out: dict[str, Any] = {
         "system_file": str(system_file),
         "tolerance": tolerance,
         "K_h_N_per_m": float(params.K_h),
         "lambda_m_per_N": float(params.lambda_),
     }
+    say(STAGES[1])
     out["ilc"] = check_ilc_contraction(system_file, params, extra, tolerance)
+    say(STAGES[2])
     out["poles"] = check_poles(system_file, params, extra, tolerance)
+    say(STAGES[3])
     out["delays"] = check_delays(system_file, params, extra, tolerance)
     out["rows"] = out["ilc"]["rows"] + out["poles"]["rows"] + out["delays"]["rows"]
     return out

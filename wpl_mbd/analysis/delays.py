@@ -125,7 +125,7 @@ def delay_loops(
             Rn, Rd = R, np.array([1.0])
         MAC = pa(pa(M, A), C)
         # (M + A + C)(R + C) - C^2 with R = Rn/Rd, times Rd
-        P = np.polysub(pm(MAC, pa(Rn, pm(C, Rd))), pm(pm(C, C), Rd))
+        P: np.ndarray = np.polysub(pm(MAC, pa(Rn, pm(C, Rd))), pm(pm(C, C), Rd))
         out["human_reaction"] = DelayLoop("human_reaction", WHERE["human_reaction"], P, -pm(pm(C, A), Rd))
     return out
 

@@ -126,6 +126,7 @@ def system_analysis_params(path: str | Path) -> tuple[AnalysisParams, dict, dict
     where = f"{path.name} components.human"
     if human is None:
         raise ConfigError(str(path), "components.human", None, "a human slot (the analysis models its impedance)")
+    assert cfg is not None  # the system was built from this spec: its human slot is there
     if cfg.kind == "fmu" and Path(cfg.model).stem in MSD_MODELS:
         hp = _component_params(human)
         set_keys = set(cfg.parameters)
@@ -204,8 +205,8 @@ def system_analysis_params(path: str | Path) -> tuple[AnalysisParams, dict, dict
         fields[field] = value
         src[field] = f"{path.name} [analysis] {key} (override)"
     params = _assemble(base, fields, src)
-    for k in ("K_h_interval",):
-        src.setdefault(k, f"scenario {scenario.scenario.name} [analysis]")
+    for key in ("K_h_interval",):
+        src.setdefault(key, f"scenario {scenario.scenario.name} [analysis]")
     params = params.with_provenance(src)
     extra["scenario"] = scenario
     extra["built"] = built

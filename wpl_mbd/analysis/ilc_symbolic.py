@@ -314,7 +314,7 @@ def derive_error_map(n: int = 1, stiffness: str = "scalar", gain: str = "scalar"
     if gain == "scalar":
         lam = ca.SX.sym("lambda")
         Lam = lam * ca.SX.eye(n)
-        lam_syms = (lam,)
+        lam_syms: tuple[ca.SX, ...] = (lam,)
     elif gain == "diagonal":
         lv = ca.SX.sym("lambda", n)
         Lam = ca.diag(lv)
@@ -325,7 +325,7 @@ def derive_error_map(n: int = 1, stiffness: str = "scalar", gain: str = "scalar"
     if stiffness == "scalar":
         k = ca.SX.sym("K_h")
         K = k * ca.SX.eye(n)
-        K_syms = (k,)
+        K_syms: tuple[ca.SX, ...] = (k,)
     else:
         K, ks = _sym_matrix("K_h", n, symmetric=True)
         K_syms = tuple(ks)

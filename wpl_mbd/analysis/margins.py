@@ -398,7 +398,7 @@ def _response_of(n: np.ndarray, d: np.ndarray):
     return resp
 
 
-def _refine_roots(f, w: np.ndarray, seeds: Sequence[float]) -> list[float]:
+def _refine_roots(f, w: np.ndarray, seeds: Sequence[float] | np.ndarray) -> list[float]:
     """Sign changes of f on the grid w, plus ct's seeds, refined with brentq; deduplicated."""
     vals = f(w)
     out: list[float] = []
@@ -555,7 +555,7 @@ def sweep_human_stiffness(
     robot: RobotImpedance,
     human: HumanArm,
     sensor: ForceSensor,
-    k_values: Sequence[float],
+    k_values: Sequence[float] | np.ndarray,
     compliant_uses_measured_force: bool = False,
 ) -> list[Margins]:
     """Margins for each human stiffness k_h in ``k_values`` (N/m)."""
@@ -567,7 +567,7 @@ def sweep_sensor_delay(
     robot: RobotImpedance,
     human: HumanArm,
     sensor: ForceSensor,
-    delays_s: Sequence[float],
+    delays_s: Sequence[float] | np.ndarray,
     compliant_uses_measured_force: bool = False,
 ) -> list[Margins]:
     """Margins for each sensor transport delay in ``delays_s`` (s; the half-sample hold is added)."""
@@ -725,7 +725,12 @@ def plot_nyquist(L: ct.TransferFunction, path, title: str = "", margins: Margins
 
 
 def plot_margin_sweep(
-    x: Sequence[float], margins: dict[str, list[Margins]], path, xlabel: str, title: str = "", logx: bool = True
+    x: Sequence[float] | np.ndarray,
+    margins: dict[str, list[Margins]],
+    path,
+    xlabel: str,
+    title: str = "",
+    logx: bool = True,
 ) -> Path:
     """Gain margin (dB), phase margin (deg) and delay margin (s) vs a swept parameter,
     one line per entry of ``margins``; infinite values are drawn as open markers on a common

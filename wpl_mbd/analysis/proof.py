@@ -33,17 +33,17 @@ from .margins import HumanArm, RobotImpedance
 def transient_growth(Lam: np.ndarray, K: np.ndarray, ratio: float = 0.05, t_max: int = 10000) -> dict:
     A = np.eye(K.shape[0]) - Lam @ K
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    norms = [1.0]
+    norm_list = [1.0]  # ||A^t||_2, t = 0, 1, ...
     M = np.eye(A.shape[0])
     for _ in range(t_max):
         M = M @ A
-        norms.append(float(np.linalg.norm(M, 2)))
-        if rho < 1 and norms[-1] < 1e-3 * ratio and len(norms) > 5:
+        norm_list.append(float(np.linalg.norm(M, 2)))
+        if rho < 1 and norm_list[-1] < 1e-3 * ratio and len(norm_list) > 5:
             break
-        if norms[-1] > 1e150:  # growing without bound (rho >= 1): stop before the powers overflow
-            norms[-1] = math.inf
+        if norm_list[-1] > 1e150:  # growing without bound (rho >= 1): stop before the powers overflow
+            norm_list[-1] = math.inf
             break
-    norms = np.array(norms)
+    norms = np.array(norm_list)
     above = np.nonzero(norms > ratio)[0]
     t_ratio = int(above[-1] + 1) if above.size and above[-1] + 1 < norms.size else (0 if not above.size else None)
     t_rho = int(math.ceil(math.log(ratio) / math.log(rho))) if 0 < rho < 1 else None

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,16 @@ from . import proof as pf
 from . import sampled_data as sd
 
 _WHERE = "<AnalysisParams>"
+
+#: what :func:`analyze` reports to its ``stage`` callback, in this order
+STAGES = (
+    "ILC convergence (Eq. 13-17), robust range, dead zone, noise floor",
+    "interaction-loop margins (python-control)",
+    "delay margins at each loop location",
+    "sampled-data margins",
+    "proof (LMI)",
+    "figures, analysis.json, report.md",
+)
 
 __all__ = ["AnalysisParams", "analyze", "check_convergence", "to_jsonable"]
 
@@ -299,7 +310,9 @@ def _min_margin(ms: list[mg.Margins], field_: str) -> float:
     return float(min(getattr(m, field_) for m in ms))
 
 
-def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> dict:
+def analyze(
+    params: AnalysisParams | None = None, out_dir="analysis_report", stage: Callable[[str], None] | None = None
+) -> dict:
     """Run the full analysis and write ``report.md``, ``analysis.json`` and PNGs to ``out_dir``.
 
     Returns the analysis dict (numbers as Python floats, ``math.inf`` for infinite margins).
@@ -308,7 +321,9 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
     matrix Lambda: see ``lambda_range_is_scale_factor``), ``gain_margin_dB``,
     ``phase_margin_deg``, ``delay_margin_s`` (of ``params.mode``; componentwise minimum over the
     human-stiffness eigen-directions), and sections ``robust`` (when an interval or set is given),
-    ``dead_zone``, ``noise_floor``, ``margins`` (both modes), ``eq17``, ``figures``."""
+    ``dead_zone``, ``noise_floor``, ``margins`` (both modes), ``eq17``, ``figures``. ``stage`` is called
+    with each of :data:`STAGES` as it starts."""
+    say = stage or (lambda text: None)
     p = params or AnalysisParams()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -319,6 +334,7 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
     res: dict[str, Any] = {"mode": p.mode, "dimension": n}
 
     # ---- nominal convergence ------------------------------------------------------------------
+    say(STAGES[0])
     mres = sym.matrix_ilc_analysis(Lam, K)
     rho = mres.spectral_radius
     converges = mres.converges
@@ -363,7 +379,7 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
     }
 
     # ---- robust -------------------------------------------------------------------------------
-    unc = None
+    unc: cv.StiffnessSet | cv.KhInterval | None = None
     if p.K_h_set is not None:
         unc = p.K_h_set
     elif p.K_h_interval is not None:
@@ -424,12 +440,13 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
     }
 
     # ---- interaction-loop margins -------------------------------------------------------------
+    say(STAGES[1])
     sensor = p.sensor()
     robots = {"compliant": p.compliant, "tracking": p.tracking}
     ks = p.human_stiffnesses()
     margins: dict[str, Any] = {}
     figures: list[str] = []
-    loops = {}
+    loops: dict[str, tuple[Any, float]] = {}  # mode -> (loop transfer function, k_h)
     for mode, robot in robots.items():
         per = []
         for k in ks:
@@ -463,6 +480,7 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
             else "L = Y (1 - S) Z_h",
         }
     # ---- per loop: L_inf, crossovers, each delay where it acts ---------------------------------
+    say(STAGES[2])
     ny_sensor = math.pi * p.sensor_rate_Hz
     for mode, robot in robots.items():
         sensed = margins[mode]["sensor_in_loop"]
@@ -503,6 +521,7 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
                 )
                 rng[f"{H:.4g}"] = {n: d["margins"].delay_margin_s for n, d in l2.items()}
             margins[mode]["delay_margin_over_H_e_s"] = rng
+    say(STAGES[3])
     res["sampled_data"] = {
         mode: sd.sampled_data_summary(
             robot, p.human(ks[-1]), mode, p.control_period_s, p.sensor_rate_Hz, p.sensor_delay_s
@@ -518,6 +537,7 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
             warn.append(
                 f"sampled-data {mode} loop UNSTABLE: spectral radius {sdm['spectral_radius_per_step']:.6g} >= 1"
             )
+    say(STAGES[4])
     res["proof"] = _proof(p, Lam, K, unc, robots, ks, sensor)
     res["provenance"] = dict(p.provenance)
     if p.robot_mass_range_kg is not None:  # the DART Sawyer's Lambda (x-y block eigenvalues) along the path
@@ -539,6 +559,7 @@ def analyze(params: AnalysisParams | None = None, out_dir="analysis_report") -> 
     res["interaction_loop_stable"] = top["closed_loop_stable"]
 
     # ---- figures ------------------------------------------------------------------------------
+    say(STAGES[5])
     for mode, (L, k) in loops.items():
         in_loop = margins[mode]["sensor_in_loop"]
         title = f"{mode} mode, k_h = {k:g} N/m, " + (
@@ -652,7 +673,7 @@ def _proof(p: AnalysisParams, Lam, K, unc, robots, ks, sensor) -> dict:
     for m_h in hm:
         for d_h in hd:
             h = dataclasses.replace(h0, mass_kg=m_h, damping_Ns_per_m=d_h)
-            row = {"human_mass_kg": m_h, "human_damping_Ns_per_m": d_h}
+            row: dict[str, Any] = {"human_mass_kg": m_h, "human_damping_Ns_per_m": d_h}
             for mode, r in robots.items():
                 locs = dl.location_margins(mode, r, h, sensor, p.compliant_uses_measured_force, 1 / p.control_period_s)
                 row[mode] = {n: d["margins"].delay_margin_s for n, d in locs.items()}

@@ -48,9 +48,8 @@ class Budget:
         return None if self.columns is None else self.rows * self.columns * CSV_BYTES_PER_VALUE
 
     def figures(self) -> str:
-        size = (
-            f" x {self.columns} columns, about {_bytes(self.record_bytes)} as CSV" if self.columns is not None else ""
-        )
+        record_bytes = self.record_bytes  # None exactly when columns is
+        size = f" x {self.columns} columns, about {_bytes(record_bytes)} as CSV" if record_bytes is not None else ""
         return (
             f"expected {_count(self.steps)} steps ({self.how}), at most {_count(self.bound)}; "
             f"record about {_count(self.rows)} rows{size}"

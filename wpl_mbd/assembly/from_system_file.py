@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 from ..components.controller import ControllerBlock
 from ..components.fmu_isolated import isolated
@@ -14,6 +15,9 @@ from ..cosim import Connection, Master, System
 from ..errors import ComponentError, ConfigError
 from .registry import BuildContext, build_component
 from .run import MethodRun, max_steps, position_columns, run_master, sources_of
+
+if TYPE_CHECKING:
+    from ..components.fmu import FmuComponent
 
 AXES = ("x", "y", "z")
 
@@ -74,7 +78,7 @@ class BuiltSystem:
         for comp, (name, cfg) in zip(components, spec.components.items()):
             if cfg.start:  # FMU start values of non-parameters (ComponentCfg allows them for FMUs only)
                 try:
-                    comp.set_start_values(cfg.start)
+                    cast("FmuComponent", comp).set_start_values(cfg.start)
                 except ConfigError as exc:
                     raise ConfigError(str(file), f"components.{name}.start.{exc.key}", exc.value, exc.allowed) from None
         for comp, (name, cfg) in zip(components, spec.components.items()):
@@ -97,7 +101,9 @@ class BuiltSystem:
     def _steps(self) -> int:
         meta = self.spec.system
         if self.controller is None:
+            assert meta.stop_time_s is not None  # required without a controller (load_system_file)
             return int(round(meta.stop_time_s / meta.step_s))
+        assert self.scenario is not None  # required with a controller (load_system_file)
         sim = self.scenario.simulation.model_copy(update={"step_s": meta.step_s})
         return max_steps(self.scenario.model_copy(update={"simulation": sim}))
 
@@ -122,6 +128,7 @@ class BuiltSystem:
             return MethodRun("none", master.recorder, [], master.steps, error, text_recorder=master.text_recorder)
         forces = sources_of(self.system, [f"{c.name}.force_{a}_N" for a in AXES])
         positions = position_columns(self.system, c.name)
+        assert self.method is not None  # required with a controller (load_system_file)
         return MethodRun(
             self.method,
             master.recorder,

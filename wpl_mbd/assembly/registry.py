@@ -26,10 +26,14 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 from ..components.protocol import Component, ComponentDescription, Port
 from ..config.values import check_parameters as check_value_types
 from ..errors import ConfigError
+
+if TYPE_CHECKING:
+    from ..config.scenario import Scenario
 
 __all__ = [
     "BUILTIN",
@@ -52,7 +56,7 @@ class BuildContext:
 
     file: str  # the system file (for errors)
     base: Path  # its folder: relative paths in it are relative to this
-    scenario: object | None = None  # wpl_mbd.config.Scenario, when the system file names one
+    scenario: Scenario | None = None  # when the system file names one
     method: str | None = None
     iterations: int | None = None
     step_s: float | None = None
@@ -60,6 +64,7 @@ class BuildContext:
 
 #: factory(name, parameters, context) -> Component
 Factory = Callable[[str, dict, BuildContext], Component]
+_C = TypeVar("_C", bound=Component)
 
 
 @dataclass(frozen=True)
@@ -93,6 +98,9 @@ def _controller_entry() -> ModelEntry:
     from .from_scenario import make_controller
 
     def factory(name: str, params: dict, ctx: BuildContext) -> Component:
+        # needs_scenario: build_component checked the scenario; a system file with a controller names
+        # its method, and the builder gives each component its step
+        assert ctx.scenario is not None and ctx.method is not None and ctx.step_s is not None
         return make_controller(ctx.scenario, ctx.method, ctx.step_s, name=name)
 
     return ModelEntry(
@@ -108,7 +116,7 @@ def _controller_entry() -> ModelEntry:
 _SPECIAL: dict[tuple[str, str], Callable[[], ModelEntry]] = {("python", "controller"): _controller_entry}
 
 
-def register(kind: str, model: str, cls: type, needs_scenario: bool = False) -> type:
+def register(kind: str, model: str, cls: type[_C], needs_scenario: bool = False) -> type[_C]:
     """Register a class following the constructor contract; returns it (usable as a decorator helper)."""
 
     def factory(name: str, params: dict, ctx: BuildContext) -> Component:
@@ -245,11 +253,16 @@ def check_parameters(
             )
         if port.min is None and port.max is None:
             continue
-        number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
         lo = -math.inf if port.min is None else port.min
         hi = math.inf if port.max is None else port.max
         integer = port.type in ("Integer", "Enumeration")
-        if not number or not lo <= value <= hi or (integer and value != int(value)):
+        if (
+            not isinstance(value, (int, float))
+            or isinstance(value, bool)
+            or not math.isfinite(value)
+            or not lo <= value <= hi
+            or (integer and value != int(value))
+        ):
             unit = f" {port.unit}" if port.unit not in ("", "1") else ""
             kind = "an integer" if integer else "a number"
             raise ConfigError(
@@ -276,7 +289,8 @@ def build_component(
     )
     check_value_types(ctx.file, f"{where}.parameters", given, entry.description.parameters)  # typed as written
     declared = [p for p in entry.description.parameters]
-    params = {p.name: p.start for p in declared if p.start is not None and kind != "fmu"}  # FMUs keep their own starts
+    # FMUs keep their own starts
+    params: dict[str, object] = {p.name: p.start for p in declared if p.start is not None and kind != "fmu"}
     params.update({p.name: bindings[p.name] for p in declared if p.name in bindings})
     params.update(given)
     try:

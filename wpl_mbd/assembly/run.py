@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+
+import numpy as np
 
 from ..components.controller import ControllerBlock, IterationRecord
 from ..config.scenario import Scenario
 from ..cosim import Master, System
 from ..cosim.recorder import Recorder
 from ..errors import ConfigError
+from ..progress import RunHook
 
 
 @dataclass
@@ -77,11 +81,48 @@ def failure_text(exc: BaseException) -> str:
     return interrupt_text(exc) if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
 
 
+def nominal_iteration_s(controller: ControllerBlock) -> float | None:
+    """The initial waypoints' polyline length over the planner's speed (None without a length or a speed)."""
+    w = np.asarray(controller.method.waypoints, dtype=float)
+    length = float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1))) if len(w) > 1 else 0.0
+    return length / controller.speed if length > 0 and controller.speed > 0 else None
+
+
+def expected_iteration_s(controller: ControllerBlock, t_iteration_s: float, nominal_s: float | None) -> float | None:
+    """How long (simulated s) the current iteration is expected to take, ``t_iteration_s`` after the previous
+    one ended (or the start): that time over the share of its waypoint segments done, once one is; before
+    that ``nominal_s`` in the first iteration, else None."""
+    method, done = controller.method, len(controller.records)
+    walker = method.walker
+    if walker is not None and method.iteration == done + 1 and walker.index >= 2:
+        return t_iteration_s * (len(walker.waypoints) - 1) / (walker.index - 1)
+    return nominal_s if done == 0 else None
+
+
+def progress_hook(controller: ControllerBlock, progress: RunHook, step_s: float) -> Callable[[Master], None]:
+    """A per-step callback ``f(master)`` calling ``progress(finished iterations, t_s, expected_s)``
+    (:func:`expected_iteration_s`) when an iteration finishes and otherwise about once per simulated
+    second (every 16 to 1024 steps): a comparison per step."""
+    every = min(1024, max(16, int(round(1.0 / step_s))))
+    nominal = nominal_iteration_s(controller)
+    last = [-1]
+
+    def report(m: Master) -> None:
+        records = controller.records
+        n = len(records)
+        if n != last[0] or m.steps % every == 0:
+            last[0] = n
+            t = m.t
+            progress(n, t, expected_iteration_s(controller, t - (records[-1].t_end_s if n else m.t0), nominal))
+
+    return report
+
+
 def run_master(
     master: Master,
     steps: int,
     controller: ControllerBlock | None = None,
-    progress=None,
+    progress: RunHook | None = None,
     finish: bool = False,
     recording=None,
 ) -> str | None:
@@ -91,27 +132,27 @@ def run_master(
     not done its iterations when the steps run out is an error too. ``finish`` records the point
     after the last step (fixed-time runs). ``recording`` (``wpl_mbd.runs.MethodRecording``)
     streams the samples to its run folder and gets every iteration record at its boundary.
+    ``progress`` (with a controller) is called as :func:`progress_hook` says.
     """
     error = None
+    report = progress_hook(controller, progress, master.h) if controller is not None and progress is not None else None
 
     def tick(m) -> None:
+        assert controller is not None  # tick runs only with a controller
         records = controller.records
         while recording.written < len(records):  # the recording counts what it wrote, interrupts included
             recording.iteration(records[recording.written])
-        if progress is not None:
-            progress(len(records))
+        if report is not None:
+            report(m)
 
-    each_step = None
-    if controller is not None and (progress is not None or recording is not None):
-        if recording is None:
-            each_step = lambda m: progress(len(controller.records))  # noqa: E731
-        else:
-            each_step = tick
+    each_step = tick if controller is not None and recording is not None else report
     try:
         if recording is not None:
             recording.attach(master.recorder, *hand_columns(master.system, controller))
         master.initialize(0.0)
         master.run(steps, progress=each_step)
+        if report is not None:  # the step that ended the last iteration stopped the loop before its callback
+            report(master)
         if finish:
             master.finish()
     except BaseException as exc:  # keep the partial record; the caller reports the error

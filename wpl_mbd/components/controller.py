@@ -171,13 +171,12 @@ class ControllerBlock(Component):
             decision = self.method.observe(self._point(), self._force.copy(), self.reference.segment_done)
         else:
             return
-        if (
-            decision.kind is DecisionKind.RETARGET
-            and self.hand is not None
-            and not self._progress_left(decision.target)
-        ):
-            decision = self.method.finish_waypoint(self._force.copy())
+        if decision.kind is DecisionKind.RETARGET and self.hand is not None:
+            assert decision.target is not None  # a RETARGET decision carries its target
+            if not self._progress_left(decision.target):
+                decision = self.method.finish_waypoint(self._force.copy())
         if decision.kind in (DecisionKind.RETARGET, DecisionKind.NEXT):
+            assert decision.target is not None  # RETARGET and NEXT decisions carry a target
             self.reference.plan(decision.target, start=self._point())
         elif decision.kind is DecisionKind.DONE:
             self._end_iteration(t)
@@ -187,7 +186,9 @@ class ControllerBlock(Component):
 
         With less, a re-planned segment would move the reference sideways without the hand
         moving on (the stall of the planner reading): P* is then final where it is."""
-        return self.hand.progress(target) - self.hand.progress(self._point()) >= 0.5 * self.hand_spacing
+        hand, spacing = self.hand, self.hand_spacing
+        assert hand is not None and spacing is not None  # hand progress: hand_spacing_m was checked in __init__
+        return hand.progress(target) - hand.progress(self._point()) >= 0.5 * spacing
 
     def _hand_for(self, waypoints: np.ndarray) -> None:
         """Use the hand's progress in this iteration (``progress``), along P_0 -> P_N of W_t."""
@@ -197,6 +198,7 @@ class ControllerBlock(Component):
             direction = waypoints[-1] - waypoints[0]
             if not np.linalg.norm(direction) > 0:
                 raise ComponentError(self.name, None, "progress = 'hand' needs P_N != P_0 (the task direction)")
+            assert self.hand_spacing is not None  # progress != 'planner': checked in __init__
             self.hand = HandProgressPlanner(self.hand_spacing, self.h, self.planner.position, direction)
 
     def _end_iteration(self, t: float) -> None:

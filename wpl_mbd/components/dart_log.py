@@ -17,6 +17,7 @@ import os
 import re
 import tempfile
 from collections import Counter
+from typing import IO
 
 #: ``Warning [GenericJoint.hpp:2291] [GenericJoint::...] text`` with ANSI colour codes around.
 _WARNING = re.compile(r"^(?:\x1b\[[0-9;]*m)*Warning \[[^\]]*\](?:\x1b\[[0-9;]*m)*\s*(.*)$")
@@ -34,7 +35,7 @@ class DartWarnings:
     def __init__(self) -> None:
         self.counts: Counter[str] = Counter()
         self.latest: list[str] = []  # the messages of the latest capture, in order
-        self._file = None
+        self._file: IO[bytes] | None = None
         self._fd = self._saved = -1
 
     @property
@@ -91,6 +92,7 @@ class DartWarnings:
     def close(self) -> None:
         """Release the file and the duplicate of fd 2 (the counts stay)."""
         if self._saved >= 0:
+            assert self._file is not None  # opened with the duplicate of fd 2
             os.close(self._saved)
             self._file.close()
             self._file, self._fd, self._saved = None, -1, -1

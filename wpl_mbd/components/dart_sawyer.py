@@ -41,6 +41,7 @@ import sys
 from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import dartpy as dart
 import numpy as np
@@ -168,6 +169,7 @@ class DartSawyer(Component, ArrayExchange):
         feedthrough=frozenset(),
         description="Sawyer 7-DOF arm in DART, Cartesian impedance control (paper Eq. 1-3)",
     )
+    dart_warnings: DartWarnings  # DART's warnings of the current run, from the first initialize
 
     def __init__(self, name: str, **parameters) -> None:
         super().__init__(name)
@@ -200,12 +202,13 @@ class DartSawyer(Component, ArrayExchange):
         self.effort_limits = self.model.effort_limits.copy()
         # the inputs (``_INPUT_NAMES`` order), the required ones not set yet, and whether the law's
         # held terms (``_law_inputs``) must be computed again: only when an input they use was set
-        self._u = np.array([0.0 if port.required else float(port.start) for port in _INPUTS])
+        self._u = np.array([0.0 if port.start is None else float(port.start) for port in _INPUTS])  # None: required
         self._f_ext = self._u[9:12]  # the external force, a view (``_u`` is only written in place)
         self._unset = set(_REQUIRED)
-        self._law_dirty, self._kernel_held = True, None
-        self._checked_h = None  # the last communication step checked, and its number of control steps
-        self._world = None
+        self._law_dirty = True
+        self._kernel_held: np.ndarray | None = None
+        self._checked_h: float | None = None  # the last communication step checked, and its number of control steps
+        self._world: Any = None  # the dartpy World once initialised (dartpy has no type information)
         self._setup_law_constants()
 
     def _setup_law_constants(self) -> None:
@@ -267,8 +270,12 @@ class DartSawyer(Component, ArrayExchange):
                 except ValueError as exc:
                     raise ConfigError(where, key, value, str(exc)) from None
             else:
-                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-                if not ok or not math.isfinite(value) or not low <= value <= high:
+                if (
+                    not isinstance(value, (int, float))
+                    or isinstance(value, bool)
+                    or not math.isfinite(value)
+                    or not low <= value <= high
+                ):
                     raise ConfigError(where, key, value, f"must be a number in [{low:g}, {high:g}] {unit}")
                 value = float(value)
             values[key] = value
@@ -466,7 +473,9 @@ class DartSawyer(Component, ArrayExchange):
         if warnings.latest:
             nonfinite = [m for m in warnings.latest if m.find("Non-finite") >= 0]
             if nonfinite:  # DART zeroes the accelerations and goes on: the arm would freeze silently
-                inputs = ", ".join(f"{k} = {v!r}" for k, v in self.inputs.items() if not math.isfinite(v))
+                inputs = ", ".join(
+                    f"{k} = {v!r}" for k, v in self.inputs.items() if v is not None and not math.isfinite(v)
+                )
                 raise ComponentError(
                     self.name,
                     t,
@@ -480,7 +489,7 @@ class DartSawyer(Component, ArrayExchange):
             raise ComponentError(self.name, self.t, "DART state is not finite (simulation diverged)")
 
     def _torque_not_finite(self, t: float, tau: np.ndarray) -> ComponentError:
-        inputs = ", ".join(f"{k} = {v!r}" for k, v in self.inputs.items() if not math.isfinite(v))
+        inputs = ", ".join(f"{k} = {v!r}" for k, v in self.inputs.items() if v is not None and not math.isfinite(v))
         return ComponentError(
             self.name,
             t,
@@ -525,6 +534,7 @@ class DartSawyer(Component, ArrayExchange):
     def _law_held(self) -> tuple:
         """(c, a_r, f) of the numpy law: views of the compiled law's held vector."""
         held = self._kernel_held
+        assert held is not None  # computed by do_step before its control steps
         return held[:6], held[6:9], held[9:]
 
     def _warm_up_compiled_law(self) -> None:

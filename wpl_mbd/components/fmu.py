@@ -38,9 +38,10 @@ import os
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NoReturn, cast
 
 from wpl_mbd.components.array_exchange import ArrayExchange
 from wpl_mbd.components.fmu_check import check_fmu_file
@@ -118,7 +119,7 @@ class FmuInfo:
     path: Path
     digest: str
     unzip_dir: Path
-    model_description: object  # fmpy.model_description.ModelDescription
+    model_description: Any  # fmpy.model_description.ModelDescription (fmpy has no type information)
     variables: Mapping[str, FmuVariable]
     description: ComponentDescription
 
@@ -132,8 +133,17 @@ _infos: dict[tuple, FmuInfo] = {}
 #: FMI 2.0 C types by value group (fmi2Real, fmi2Integer, fmi2Boolean, fmi2String).
 _GROUPS = ("Real", "Integer", "Boolean", "String")
 _GROUP_OF = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean", "String": "String"}
-_CTYPES = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int, "String": ctypes.c_char_p}
-_FROM_BUFFER = {"Integer": int, "Boolean": bool, "String": lambda b: (b or b"").decode("utf-8", "replace")}
+_CTYPES: dict[str, type[ctypes._SimpleCData[Any]]] = {
+    "Real": ctypes.c_double,
+    "Integer": ctypes.c_int,
+    "Boolean": ctypes.c_int,
+    "String": ctypes.c_char_p,
+}
+_FROM_BUFFER: dict[str, Callable[[Any], object]] = {
+    "Integer": int,
+    "Boolean": bool,
+    "String": lambda b: (b or b"").decode("utf-8", "replace"),
+}
 
 
 def _to_buffer(group: str, value):
@@ -287,9 +297,9 @@ def _describe(md, variables: Mapping[str, FmuVariable]) -> ComponentDescription:
     inputs, outputs = ports("input"), ports("output")
     input_names = [p.name for p in inputs]
     listed = {u.variable.name: u for u in md.outputs}
-    feedthrough: frozenset | None = None
+    feedthrough: frozenset[tuple[str, str]] | None = None
     if all(p.name in listed for p in outputs):
-        pairs = set()
+        pairs: set[tuple[str, str]] = set()
         for out in outputs:
             deps = listed[out.name].dependencies
             names = input_names if deps is None else [d.name for d in deps if d.causality == "input"]
@@ -348,6 +358,10 @@ class _Fmi:
         )
 
 
+#: An FMI function of the loaded library (ctypes; returns the fmi2Status).
+_FmiFunction = Callable[..., Any]
+
+
 class FmuComponent(Component, ArrayExchange):
     """An FMI 2.0 co-simulation FMU as a component.
 
@@ -369,6 +383,31 @@ class FmuComponent(Component, ArrayExchange):
     logging_on : bool
         Passed to fmi2Instantiate; FMU messages go to the ``wpl_mbd.fmu`` logger.
     """
+
+    # the FMI functions, bound by ``_load`` (``_Fmi.bind``: checked; ``_raw_*``: unchecked)
+    _fn_instantiate: _FmiFunction
+    _fn_freeinstance: _FmiFunction
+    _fn_setupexperiment: _FmiFunction
+    _fn_enterinitializationmode: _FmiFunction
+    _fn_exitinitializationmode: _FmiFunction
+    _fn_terminate: _FmiFunction
+    _fn_reset: _FmiFunction
+    _fn_dostep: _FmiFunction
+    _fn_getreal: _FmiFunction
+    _fn_setreal: _FmiFunction
+    _fn_getinteger: _FmiFunction
+    _fn_setinteger: _FmiFunction
+    _fn_getboolean: _FmiFunction
+    _fn_setboolean: _FmiFunction
+    _fn_getstring: _FmiFunction
+    _fn_setstring: _FmiFunction
+    _fn_get_bool_status: _FmiFunction
+    _raw_setreal: _FmiFunction
+    _raw_getreal: _FmiFunction
+    _raw_dostep: _FmiFunction
+    _check: Callable[[str, int], None]
+    _setters: dict[str, _FmiFunction]
+    _getters: dict[str, _FmiFunction]
 
     def __init__(
         self,
@@ -409,12 +448,12 @@ class FmuComponent(Component, ArrayExchange):
                 desc.description,
             )
         self.description = desc
-        self._slave = None
-        self._c = None
+        self._slave: Any = None  # fmpy's FMU2Slave once loaded
+        self._c: Any = None  # the fmi2Component (instance pointer) once instantiated
         self._time: float | None = None
         self._terminated = False
         self._failed = False
-        self._messages: collections.deque = collections.deque(maxlen=8)
+        self._messages: collections.deque[str] = collections.deque(maxlen=8)
         self._setup_ports()
         self._parameters: dict[str, object] = {}
         self._start_values: dict[str, object] = {}
@@ -432,8 +471,9 @@ class FmuComponent(Component, ArrayExchange):
             return sel, vr, (_CTYPES[group] * len(sel))()
 
         ins, outs = self.description.input_names, self.description.output_names
-        self._in = {t: arrays(ins, t) for t in _GROUPS}
-        self._out = {t: arrays(outs, t) for t in _GROUPS}
+        # value group -> (names, value references, value buffer)
+        self._in: dict[str, tuple[list[str], Any, Any]] = {t: arrays(ins, t) for t in _GROUPS}
+        self._out: dict[str, tuple[list[str], Any, Any]] = {t: arrays(outs, t) for t in _GROUPS}
         for t, (sel, _, buf) in self._in.items():  # inputs start at their start values
             for i, n in enumerate(sel):
                 buf[i] = _to_buffer(t, v[n].start)
@@ -448,6 +488,7 @@ class FmuComponent(Component, ArrayExchange):
         fmu, file = self.info.model_identifier, str(self.info.path)
         what = f"{var.type} {role} of FMU '{fmu}'"
         t = var.type
+        typed: float | int | bool | str
         if t == "Real":
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ConfigError(file, name, value, f"a number ({what})")
@@ -480,6 +521,7 @@ class FmuComponent(Component, ArrayExchange):
         if (
             check_range
             and t in ("Real", "Integer", "Enumeration")
+            and not isinstance(typed, str)  # (it is a number for these types)
             and ((var.min is not None and typed < var.min) or (var.max is not None and typed > var.max))
         ):
             lo = "-inf" if var.min is None else f"{var.min:g}"
@@ -764,11 +806,12 @@ class FmuComponent(Component, ArrayExchange):
         if t == "String":
             if not isinstance(v, str):
                 bad = "text"
-        elif not (isinstance(v, numbers.Real) and math.isfinite(v) and v == int(v)):
+        # cast: typing's float stands for numbers.Real (PEP 484), whose typeshed stub lacks __int__
+        elif not (isinstance(v, numbers.Real) and math.isfinite(v) and v == int(cast(float, v))):
             bad = "an integral value" if t == "Integer" else "0/1 or true/false"
-        elif t == "Boolean" and int(v) not in (0, 1):
+        elif t == "Boolean" and int(cast(float, v)) not in (0, 1):
             bad = "0/1 or true/false"
-        elif var.type == "Enumeration" and int(v) not in dict(var.items).values():
+        elif var.type == "Enumeration" and int(cast(float, v)) not in dict(var.items).values():
             bad = "one of the item values " + ", ".join(f"{i} ({n})" for n, i in var.items)
         if bad is not None:
             hint = " (a Real source needs a declared conversion)" if t != "String" else ""
@@ -783,7 +826,7 @@ class FmuComponent(Component, ArrayExchange):
             self._not_initialized("get_outputs")
         sel, vr, buf = self._out["Real"]
         self._fn_getreal(self._c, vr, len(sel), buf)
-        out = dict(zip(self._rout_names, buf))
+        out: dict[str, object] = dict(zip(self._rout_names, buf))
         if not self._only_real:
             for t in _GROUPS[1:]:
                 sel, vr, buf = self._out[t]
@@ -796,7 +839,7 @@ class FmuComponent(Component, ArrayExchange):
         """True when every input and output is Real (the others need their type checks per value)."""
         return self._only_real
 
-    def input_setter(self, names):
+    def input_setter(self, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
         """``set(values)``: ``set_inputs(dict(zip(names, values)))`` of Real inputs, indices resolved now."""
         sel, vr, buf = self._in["Real"]
         unknown = [n for n in names if n not in self._rin_index]
@@ -814,15 +857,16 @@ class FmuComponent(Component, ArrayExchange):
             vr_part = (ctypes.c_uint * n).from_buffer(vr, offset * ctypes.sizeof(ctypes.c_uint))
             buf_part = (ctypes.c_double * n).from_buffer(buf, offset * ctypes.sizeof(ctypes.c_double))
 
-            def set_values(values):
-                buf_part[:] = values  # writes into buf: the held inputs stay whole
+            def set_values(values: Sequence[float]) -> None:
+                # writes into buf: the held inputs stay whole
+                buf_part[:] = values  # type: ignore[call-overload]  # ctypes takes any sequence (typeshed: list only)
                 if self._c is not None:
                     status = self._raw_setreal(self._c, vr_part, n, buf_part)
                     if status:
                         self._check("fmi2SetReal", status)
         else:
 
-            def set_values(values):
+            def set_values(values: Sequence[float]) -> None:
                 if len(values) != len(idx):  # as the slice paths: no silent truncation
                     raise ValueError(f"{len(values)} values for the {len(idx)} inputs {list(names)}")
                 for i, v in zip(idx, values):
@@ -854,7 +898,7 @@ class FmuComponent(Component, ArrayExchange):
             self._check("fmi2DoStep", status)
         self._time = t + h
 
-    def _not_initialized(self, method: str) -> None:
+    def _not_initialized(self, method: str) -> NoReturn:
         raise ComponentError(self.name, self._time, f"{method} before initialize (or after terminate)")
 
     def get_variables(self, names: Iterable[str]) -> dict[str, float]:

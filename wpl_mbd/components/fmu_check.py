@@ -202,6 +202,7 @@ def check_fmu_file(fmu: str | Path, component: str = "?") -> None:
         root = _model_description(zf, path, component)
         _fmpy_reads(path, component)
         cs = root.find("CoSimulation")
+        assert cs is not None  # _model_description refuses a file without one
         identifier = cs.get("modelIdentifier")
         if not identifier:
             raise _fail(component, path, "has a <CoSimulation> element without a modelIdentifier")
@@ -211,7 +212,7 @@ def check_fmu_file(fmu: str | Path, component: str = "?") -> None:
         if library in members:
             _load_in_child(zf, f"binaries/{plat}", library, path, component)
             return
-        sources = [f.get("name") for f in cs.findall("SourceFiles/File") if f.get("name")]
+        sources = [name for f in cs.findall("SourceFiles/File") if (name := f.get("name"))]
         if not sources:
             shipped = sorted({m.split("/")[1] for m in members if m.startswith("binaries/") and m.count("/") >= 2})
             raise _fail(

@@ -21,6 +21,10 @@ import signal
 import struct
 import time
 from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
+from types import EllipsisType
+from typing import NoReturn
 
 from ..errors import ComponentError
 from .protocol import Component
@@ -155,11 +159,14 @@ class IsolatedFmu(Component):
         }
         self._inputs_declared = set(self.description.input_names)
         self._out_names = self.description.output_names
-        self._proc = self._conn = None
-        self._op = None
+        # the child, its end of the pipe and the code of the call it is in (a shared int), from _start on
+        self._proc: BaseProcess | None = None
+        self._conn: Connection | None = None
+        self._op: ctypes.c_int | None = None
         self._time: float | None = None
         self._terminated = False
-        self._step: tuple[float, float] | None = None  # (t, deadline) of a do_step sent, not yet answered
+        # (t, deadline or None: no timeout) of a do_step sent, not yet answered
+        self._step: tuple[float, float | None] | None = None
         self._inputs: list[bytes] = []  # set_inputs not sent yet
 
     # ---------------------------------------------------------------- the child
@@ -175,7 +182,7 @@ class IsolatedFmu(Component):
         self._conn = parent
         self._receive(ord("L"), START_TIMEOUT_S)
 
-    def _fail(self, code: int, what: str) -> None:
+    def _fail(self, code: int, what: str) -> NoReturn:
         self._kill()
         call = _CALLS.get(code, "an FMI call")
         raise ComponentError(
@@ -183,7 +190,8 @@ class IsolatedFmu(Component):
         )
 
     def _receive(self, code: int, timeout: float | None) -> bytes:
-        conn = self._conn
+        conn, proc, op = self._conn, self._proc, self._op
+        assert conn is not None and proc is not None and op is not None  # a request was sent: the child runs
         try:
             ready = True if timeout is None else conn.poll(max(timeout, 0.0))
         except (EOFError, OSError):
@@ -195,13 +203,13 @@ class IsolatedFmu(Component):
                 what = f"did not return within step_timeout_s = {self.step_timeout_s:g} s"
             else:
                 what = f"did not return within {timeout:g} s"
-            self._fail(self._op.value or code, f"{what}; its process was killed")
+            self._fail(op.value or code, f"{what}; its process was killed")
         try:
             msg = conn.recv_bytes()
         except (EOFError, OSError):
-            failed_in = self._op.value or code
-            self._proc.join(TERMINATE_WAIT_S)
-            self._fail(failed_in, f"the FMU's process {_exit_text(self._proc.exitcode)}")
+            failed_in = op.value or code
+            proc.join(TERMINATE_WAIT_S)
+            self._fail(failed_in, f"the FMU's process {_exit_text(proc.exitcode)}")
         if msg[:1] == b"E":
             raise ComponentError(self.name, self._time, msg[1:].decode("utf-8", "replace"))
         return msg
@@ -215,10 +223,12 @@ class IsolatedFmu(Component):
         try:
             self._conn.send_bytes(msg)
         except (BrokenPipeError, OSError):
-            self._proc.join(TERMINATE_WAIT_S)
-            self._fail(self._op.value or code, f"the FMU's process {_exit_text(self._proc.exitcode)}")
+            proc, op = self._proc, self._op
+            assert proc is not None and op is not None  # set with _conn (_start)
+            proc.join(TERMINATE_WAIT_S)
+            self._fail(op.value or code, f"the FMU's process {_exit_text(proc.exitcode)}")
 
-    def _request(self, code: int, payload: bytes = b"", timeout: float | None = ...) -> bytes:
+    def _request(self, code: int, payload: bytes = b"", timeout: float | None | EllipsisType = ...) -> bytes:
         self._collect_step()
         self._send(code, payload)
         return self._receive(code, self.step_timeout_s if timeout is ... else timeout)

@@ -123,8 +123,9 @@ class Component(ABC):
         """Set input values at the current communication point (any subset of inputs)."""
 
     @abstractmethod
-    def get_outputs(self) -> dict[str, float]:
-        """Output values at the current communication point, after the inputs set there."""
+    def get_outputs(self) -> Mapping[str, object]:
+        """Output values at the current communication point, after the inputs set there (Python
+        components: floats; FMUs: float, int, bool or str by port type)."""
 
     @abstractmethod
     def do_step(self, t: float, h: float) -> None:

@@ -17,8 +17,9 @@ Pure configuration: numpy only, no DART (the DART side is in ``dart_sawyer``).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -38,11 +39,11 @@ def _cylinder(mass_kg: float, radius_m: float, length_m: float, centre_z_m: floa
     return mass_kg, np.array([0.0, 0.0, centre_z_m]), np.diag([side, side, mass_kg * radius_m**2 / 2])
 
 
-def combine(parts) -> tuple[float, np.ndarray, np.ndarray]:
+def combine(parts: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> tuple[float, np.ndarray, np.ndarray]:
     """One rigid body from parts (mass, com, inertia about the part's com), same frame:
     total mass, its centre of mass, and the inertia about it (parallel-axis theorem)."""
     mass = sum(m for m, _, _ in parts)
-    com = sum(m * c for m, c, _ in parts) / mass
+    com = cast(np.ndarray, sum(m * c for m, c, _ in parts) / mass)  # a sum of arrays: parts is not empty
     inertia = np.zeros((3, 3))
     for m, c, i in parts:
         r = c - com
@@ -194,12 +195,15 @@ def resolve(given: Mapping[str, object], where: str) -> tuple[str, dict, Plant]:
             continue
         value = given[key]
         if spec.integer:
-            ok = isinstance(value, int) and not isinstance(value, bool) and spec.low <= value <= spec.high
-            if not ok:
+            if not (isinstance(value, int) and not isinstance(value, bool) and spec.low <= value <= spec.high):
                 raise ConfigError(where, key, value, f"must be an integer in [{spec.low}, {spec.high}]")
         else:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or not spec.low <= value <= spec.high:
+            if (
+                not isinstance(value, (int, float))
+                or isinstance(value, bool)
+                or not math.isfinite(value)
+                or not spec.low <= value <= spec.high
+            ):
                 raise ConfigError(where, key, value, f"must be a number in [{spec.low:g}, {spec.high:g}] {spec.unit}")
             value = float(value)
         values[key] = value

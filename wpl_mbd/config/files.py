@@ -68,7 +68,9 @@ def read_kind(path: str | Path, *expected: str) -> dict:
 
 def file_kind(path: str | Path, *expected: str) -> str:
     """The kind of the TOML file ``path`` (one of ``expected``); a ConfigError for anything else."""
-    return kind_of(read_kind(path, *expected))
+    kind = kind_of(read_kind(path, *expected))
+    assert kind is not None  # read_kind checked that it is one of ``expected``
+    return kind
 
 
 def peek_kind(path: str | Path) -> str | None:

@@ -112,7 +112,9 @@ def _section_model(model: type[BaseModel], loc: tuple) -> type[BaseModel] | None
             container = False
             continue
         field = model.model_fields.get(part) if isinstance(part, str) else None
-        sub = _model_of(field.annotation) if field is not None else None
+        if field is None:
+            return None
+        sub = _model_of(field.annotation)
         if sub is None:
             return None
         container = typing.get_origin(field.annotation) in (dict, list)

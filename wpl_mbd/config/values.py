@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 
 from ..errors import ConfigError
 from .loading import toml_type
@@ -130,7 +131,9 @@ def check_name(value: str) -> str:
     return value
 
 
-def check_parameters(file: str, where: str, given: dict, ports, types: dict[str, str] | None = None) -> None:
+def check_parameters(
+    file: str, where: str, given: Mapping[str, object], ports, types: dict[str, str] | None = None
+) -> None:
     """:func:`check_parameter` for each of ``given`` that is one of ``ports`` (key ``<where>.<name>``).
 
     ``types``: FMI type names by parameter name (an FMU's model description), where known.

@@ -97,9 +97,9 @@ class System:
         fed: dict[str, Connection] = {}
         for conn in self.connections:
             (sc, sp), (dc, dp) = Connection.split(conn.src), Connection.split(conn.dst)
-            for comp in (sc, dc):
-                if comp not in self.components:
-                    raise self._err(f"unknown component '{comp}'; components are {sorted(self.components)}", conn)
+            for comp_name in (sc, dc):
+                if comp_name not in self.components:
+                    raise self._err(f"unknown component '{comp_name}'; components are {sorted(self.components)}", conn)
             sdesc, ddesc = self.components[sc].description, self.components[dc].description
             src = sdesc.output(sp)
             if src is None:
@@ -177,7 +177,7 @@ class System:
                 "connection in the loop `delayed = true` in the system file"
             )
         # component order: a component comes after every component that feeds it through
-        deps = {name: set() for name in self.components}
+        deps: dict[str, set[str]] = {name: set() for name in self.components}
         for conn in self.connections:
             if conn.delayed:
                 continue

@@ -47,15 +47,26 @@ output.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from math import isfinite
 from numbers import Integral
+from typing import Any, TypeAlias, cast
 
 from ..components.array_exchange import ArrayExchange
+from ..components.protocol import Component
 from ..errors import ComponentError, WplError
 from .graph import Connection, System, conversion_function
 from .recorder import Recorder
 from .text_recorder import TextRecorder
+
+#: Key of an output in what a component returns: its index (array exchange) or its name (dicts).
+_Key: TypeAlias = int | str
+#: One component's outputs at a point: a list (array exchange) or a dict (the protocol), indexed by its ``_Key``.
+_Out: TypeAlias = Any
+#: Sets inputs by position (``ArrayExchange.input_setter``).
+_Setter: TypeAlias = Callable[[Sequence[float]], None]
+#: A multi-rate plan: (active slots with their due early groups, active slots with due late groups, active slots).
+_Plan: TypeAlias = "tuple[list[tuple[_Slot, list[_Group]]], list[tuple[_Slot, list[_Group]]], list[_Slot]]"
 
 
 class _Slot:
@@ -79,24 +90,26 @@ class _Slot:
         "groups",
     )
 
-    def __init__(self, comp, pos: int, multiple: int, array: bool) -> None:
+    def __init__(self, comp: Component, pos: int, multiple: int, array: bool) -> None:
         self.comp, self.pos, self.multiple, self.array = comp, pos, multiple, array
-        self.early: list = []  # (source position, source key, delayed)
+        self.early: list[tuple[int, _Key, bool]] = []  # (source position, source key, delayed)
         self.early_names: list[str] = []
-        self.late: list = []  # (source position, source key)
+        self.late: list[tuple[int, _Key]] = []  # (source position, source key)
         self.late_names: list[str] = []
-        self.convert: list = []  # (input name, function)
+        self.convert: list[tuple[str, Callable[[Any], Any]]] = []  # (input name, function)
         outs = comp.description.outputs
         # key of each output in what the component returns: its index (array) or its name (dict)
-        self.index = {p.name: (i if array else p.name) for i, p in enumerate(outs)}
+        self.index: dict[str, _Key] = {p.name: (i if array else p.name) for i, p in enumerate(outs)}
         # None when every output is numeric, else the keys of the numeric ones
-        self.numeric = (
+        self.numeric: tuple[_Key, ...] | None = (
             None
             if all(p.type != "String" for p in outs)
             else tuple(self.index[p.name] for p in outs if p.type != "String")
         )
-        self.get = comp.output_values if array else comp.get_outputs
-        self.set_early = self.set_late = None
+        # array is True only for an ArrayExchange component (Master.__init__)
+        self.get: Callable[[], _Out] = cast(ArrayExchange, comp).output_values if array else comp.get_outputs
+        self.set_early: _Setter | None = None
+        self.set_late: _Setter | None = None
         self.groups: list[_Group] = []  # multi-rate: the inputs by (source rate, delayed, early/late)
 
 
@@ -107,8 +120,8 @@ class _Group:
 
     def __init__(self, source_multiple: int, delayed: bool, late: bool) -> None:
         self.names: list[str] = []
-        self.entries: list = []  # (source position, source key)
-        self.setter = None
+        self.entries: list[tuple[int, _Key]] = []  # (source position, source key)
+        self.setter: _Setter | None = None  # array exchange only
         self.source_multiple, self.delayed, self.late = source_multiple, delayed, late
 
     def due(self, k: int, multiple: int) -> bool:
@@ -120,30 +133,30 @@ class _Group:
         return ((k - 1 if self.delayed else k) % self.source_multiple) < multiple
 
 
-class _Outputs(Mapping):
+class _Outputs(Mapping[str, object]):
     """Read-only view of one component's outputs at the last point, by port name."""
 
     __slots__ = ("_index", "_values")
 
-    def __init__(self, index: dict, values) -> None:
+    def __init__(self, index: dict[str, _Key], values: _Out) -> None:
         self._index, self._values = index, values
 
-    def __getitem__(self, port: str):
+    def __getitem__(self, port: str) -> object:
         return self._values[self._index[port]]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self._index)
 
     def __len__(self) -> int:
         return len(self._index)
 
 
-class _Values(Mapping):
+class _Values(Mapping[str, _Outputs]):
     """Read-only view: component name -> its outputs at the last point (``Master.values``)."""
 
     __slots__ = ("_slots", "_current")
 
-    def __init__(self, slots: dict, current: list) -> None:
+    def __init__(self, slots: dict[str, _Slot], current: list[_Out]) -> None:
         self._slots, self._current = slots, current
 
     def __getitem__(self, name: str) -> _Outputs:
@@ -153,7 +166,7 @@ class _Values(Mapping):
             raise KeyError(name)
         return _Outputs(slot.index, values)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self._slots)
 
     def __len__(self) -> int:
@@ -170,8 +183,10 @@ class Master:
             raise WplError(f"communication step = {step_s!r} s: must be > 0")
         if isinstance(record_every, bool) or not isinstance(record_every, Integral) or record_every < 1:
             raise WplError(f"record_every = {record_every!r}: must be an integer >= 1")
-        self.system, self.h, self.record_every = system, float(step_s), int(record_every)
-        self.components = [system.components[n] for n in system.order]
+        self.system: System = system
+        self.h: float = float(step_s)
+        self.record_every: int = int(record_every)
+        self.components: list[Component] = [system.components[n] for n in system.order]
         multiples = dict(multiples or {})
         for name, m in multiples.items():
             if name not in system.components:
@@ -181,14 +196,14 @@ class Master:
                     f"multiples.{name} = {m!r}: the communication step of '{name}' must be an integer "
                     f"multiple >= 1 of the base step {self.h:g} s"
                 )
-        self.multiples = {c.name: int(multiples.get(c.name, 1)) for c in self.components}
+        self.multiples: dict[str, int] = {c.name: int(multiples.get(c.name, 1)) for c in self.components}
         position = {c.name: i for i, c in enumerate(self.components)}
         slots = [
             _Slot(c, i, self.multiples[c.name], isinstance(c, ArrayExchange) and c.array_exchange())
             for i, c in enumerate(self.components)
         ]
-        self._all = slots
-        self._slots = {s.comp.name: s for s in slots}
+        self._all: list[_Slot] = slots
+        self._slots: dict[str, _Slot] = {s.comp.name: s for s in slots}
         self._feeds: dict[str, list[str]] = {}
         for slot in slots:
             for conn in system.connections:
@@ -215,51 +230,59 @@ class Master:
         else:  # one rate: every connected input is set at every point, early ones and late ones
             for slot in slots:
                 if slot.array:
-                    comp = slot.comp
+                    comp = cast(ArrayExchange, slot.comp)  # slot.array: an ArrayExchange component
                     slot.set_early = comp.input_setter(tuple(slot.early_names)) if slot.early else None
                     slot.set_late = comp.input_setter(tuple(slot.late_names)) if slot.late else None
-        self._late_all = [s for s in slots if s.late]
-        self._plans: dict = {}
-        self._plan_step, self._plan_now = None, None
-        self._rates = sorted(set(self.multiples.values()))
-        self._single_rate = self._rates == [1]
+        self._late_all: list[_Slot] = [s for s in slots if s.late]
+        self._plans: dict[object, _Plan] = {}
+        self._plan_step: int | None = None
+        self._plan_now: _Plan | None = None
+        self._rates: list[int] = sorted(set(self.multiples.values()))
+        self._single_rate: bool = self._rates == [1]
         period = math.lcm(*self._rates)
-        self._period = period if period <= 10000 else None  # plans by k % period, else by k mod each rate
-        self._terminate_checks = [c.terminate_requested for c in self.components]
+        # plans by k % period, else by k mod each rate
+        self._period: int | None = period if period <= 10000 else None
+        self._terminate_checks: list[Callable[[], bool]] = [c.terminate_requested for c in self.components]
         outputs = [(s, p) for s in slots for p in s.comp.description.outputs]
-        self._ports = [(s.comp.name, p.name) for s, p in outputs if p.type != "String"]
-        self._text_ports = [(s.comp.name, p.name) for s, p in outputs if p.type == "String"]
-        self._rec = [(s.pos, s.index[p.name]) for s, p in outputs if p.type != "String"]
-        self._text_rec = [(s.pos, s.index[p.name]) for s, p in outputs if p.type == "String"]
-        self.keys = [f"{c}.{p}" for c, p in self._ports]
-        self.recorder = Recorder(self.keys, step_s=self.h * self.record_every)
-        self.text_recorder = TextRecorder([f"{c}.{p}" for c, p in self._text_ports]) if self._text_ports else None
-        self._outs: list = [None] * len(slots)  # per position: its outputs at the last point (dict or list)
+        self._ports: list[tuple[str, str]] = [(s.comp.name, p.name) for s, p in outputs if p.type != "String"]
+        self._text_ports: list[tuple[str, str]] = [(s.comp.name, p.name) for s, p in outputs if p.type == "String"]
+        self._rec: list[tuple[int, _Key]] = [(s.pos, s.index[p.name]) for s, p in outputs if p.type != "String"]
+        self._text_rec: list[tuple[int, _Key]] = [(s.pos, s.index[p.name]) for s, p in outputs if p.type == "String"]
+        self.keys: list[str] = [f"{c}.{p}" for c, p in self._ports]
+        self.recorder: Recorder = Recorder(self.keys, step_s=self.h * self.record_every)
+        self.text_recorder: TextRecorder | None = (
+            TextRecorder([f"{c}.{p}" for c, p in self._text_ports]) if self._text_ports else None
+        )
+        self._outs: list[_Out] = [None] * len(slots)  # per position: its outputs at the last point (dict or list)
         self._values_view: _Values | None = None
-        self.t0 = self.t = 0.0
-        self.steps = 0
-        self._current = None  # the component being called (for error messages)
+        self.t0: float = 0.0
+        self.t: float = 0.0
+        self.steps: int = 0
+        self._current: Component | None = None  # the component being called (for error messages)
         self._exchanged_at: int | None = None  # step index of the last exchange and of the last record
         self._recorded_at: int | None = None
 
-    def _group_inputs(self, slots: list) -> None:
+    def _group_inputs(self, slots: list[_Slot]) -> None:
         """Multi-rate: split each component's inputs by the rate of their sources, so that an input
         whose source has not communicated since the component's previous point is not set again
         (it holds that value already)."""
         for slot in slots:
-            groups: dict[tuple, _Group] = {}
-            for late, entries, names in ((False, slot.early, slot.early_names), (True, slot.late, slot.late_names)):
-                for entry, name in zip(entries, names):
-                    sp, sk = entry[0], entry[1]
-                    delayed = entry[2] if not late else False
+            groups: dict[tuple[bool, int, bool], _Group] = {}
+            sides: tuple[tuple[bool, list[tuple[int, _Key, bool]], list[str]], ...] = (
+                (False, slot.early, slot.early_names),
+                (True, [(sp, sk, False) for sp, sk in slot.late], slot.late_names),  # a late input is not delayed
+            )
+            for late, entries, names in sides:
+                for (sp, sk, delayed), name in zip(entries, names):
                     m = self._all[sp].multiple
                     g = groups.setdefault((late, m, delayed), _Group(m, delayed, late))
                     g.names.append(name)
                     g.entries.append((sp, sk))
             slot.groups = list(groups.values())
             if slot.array:
+                comp = cast(ArrayExchange, slot.comp)  # slot.array: an ArrayExchange component
                 for g in slot.groups:
-                    g.setter = slot.comp.input_setter(tuple(g.names))
+                    g.setter = comp.input_setter(tuple(g.names))
 
     @property
     def values(self) -> Mapping[str, Mapping[str, object]]:
@@ -269,12 +292,14 @@ class Master:
             view = self._values_view = _Values(self._slots, self._outs)
         return view
 
-    def _plan(self, k: int) -> tuple[list, list, list]:
+    def _plan(self, k: int) -> _Plan:
         """Multi-rate, at base step ``k``: the active slots in order, each with its early input
         groups that are due; the active slots with late groups due, with those; the active slots.
         Plans repeat with the least common multiple of the rates (k = 0 apart: every input is due)."""
         if k == self._plan_step:
+            assert self._plan_now is not None  # set with _plan_step
             return self._plan_now
+        key: object
         if k and self._period:
             key = k % self._period
         else:
@@ -290,7 +315,7 @@ class Master:
         self._plan_step, self._plan_now = k, plan
         return plan
 
-    def _zeros(self) -> list:
+    def _zeros(self) -> list[_Out]:
         return [
             [("" if p.type == "String" else 0.0) for p in s.comp.description.outputs]
             if s.array
@@ -330,7 +355,7 @@ class Master:
             name = self._current.name if self._current is not None else "?"
             raise ComponentError(name, self.t, f"{type(exc).__name__}: {exc}") from exc
 
-    def _not_finite(self, slot: _Slot, out) -> None:
+    def _not_finite(self, slot: _Slot, out: _Out) -> None:
         names = [p.name for p in slot.comp.description.outputs if p.type != "String"]
         for port in names:
             value = out[slot.index[port]]
@@ -357,13 +382,14 @@ class Master:
             if early:
                 values = [(previous if delayed else current)[sp][sk] for sp, sk, delayed in early]
                 if slot.array:
+                    assert slot.set_early is not None  # set for an array slot with early inputs (one rate)
                     slot.set_early(values)
                 else:
-                    values = dict(zip(slot.early_names, values))
+                    inputs = dict(zip(slot.early_names, values))
                     for port, f in slot.convert:
-                        if port in values:
-                            values[port] = f(values[port])
-                    comp.set_inputs(values)
+                        if port in inputs:
+                            inputs[port] = f(inputs[port])
+                    comp.set_inputs(inputs)
             out = slot.get()
             numeric = slot.numeric
             if not isfinite(
@@ -375,13 +401,14 @@ class Master:
             comp = self._current = slot.comp
             values = [current[sp][sk] for sp, sk in slot.late]
             if slot.array:
+                assert slot.set_late is not None  # set for an array slot with late inputs (one rate)
                 slot.set_late(values)
             else:
-                values = dict(zip(slot.late_names, values))
+                inputs = dict(zip(slot.late_names, values))
                 for port, f in slot.convert:
-                    if port in values:
-                        values[port] = f(values[port])
-                comp.set_inputs(values)
+                    if port in inputs:
+                        inputs[port] = f(inputs[port])
+                comp.set_inputs(inputs)
         self._outs = current
         self._exchanged_at = self.steps
         if record:
@@ -397,9 +424,10 @@ class Master:
             if groups:
                 if slot.array:
                     for g in groups:
+                        assert g.setter is not None  # set for every group of an array slot
                         g.setter([(previous if g.delayed else current)[sp][sk] for sp, sk in g.entries])
                 else:
-                    values = {}
+                    values: dict[str, Any] = {}
                     for g in groups:
                         source = previous if g.delayed else current
                         values.update(zip(g.names, [source[sp][sk] for sp, sk in g.entries]))
@@ -418,6 +446,7 @@ class Master:
             comp = self._current = slot.comp
             if slot.array:
                 for g in groups:
+                    assert g.setter is not None  # set for every group of an array slot
                     g.setter([current[sp][sk] for sp, sk in g.entries])
             else:
                 values = {}

@@ -221,7 +221,7 @@ def _typed_value(parent, prefix: str, var, value, unit_of) -> None:
 def _build_ssd(built, all_inputs: bool):
     from lxml import etree
 
-    from .. import __version__
+    from ..version import __version__
 
     spec, system = built.spec, built.system
     file = str(built.file)
@@ -334,8 +334,8 @@ def _build_ssd(built, all_inputs: bool):
                 _typed_value(p, "ssv", comp.info.variables[pname], value, lambda _v, _m=mvars[pname]: unit_of(_m))
             if pset_units:
                 u_el = etree.SubElement(pset, _q("ssv", "Units"))
-                for unit in pset_units.values():
-                    _unit_xml(u_el, unit)
+                for definition in pset_units.values():
+                    _unit_xml(u_el, definition)
 
     if system.connections:
         conns = etree.SubElement(sys_el, _q("ssd", "Connections"))
@@ -373,8 +373,8 @@ def _build_ssd(built, all_inputs: bool):
                 etree.SubElement(enum, _q("ssc", "Item"), name=item, value=str(value))
     if units:
         u_el = etree.SubElement(root, _q("ssd", "Units"))
-        for unit in units.values():
-            _unit_xml(u_el, unit)
+        for definition in units.values():
+            _unit_xml(u_el, definition)
     experiment = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime="0.0")
     if spec.system.stop_time_s is not None:
         experiment.set("stopTime", _xs_double(spec.system.stop_time_s))

@@ -30,9 +30,15 @@ from .realtime import RealtimeMaster, SafeStop
 MAX_STEP_S, MIN_STEP_S = 0.01, 0.001
 
 
+class BenchSystem(BuiltSystem):
+    """A built bench system and where its iteration count comes from (for the pre-flight table)."""
+
+    iterations_source = "the system file"
+
+
 def load_bench(
     path, dry_run: bool, iterations: int | None = None, scenario: str | None = None, overrides: dict | None = None
-) -> BuiltSystem:
+) -> BenchSystem:
     """The built system; ``scenario`` replaces the system file's (a shorter rehearsal path), and
     so does its iteration count unless ``iterations`` is given; ``overrides`` component parameters
     ("component.parameter" -> value)."""
@@ -50,15 +56,16 @@ def load_bench(
         raise ConfigError(
             str(path), "system.step_s", step, "a hil run steps at 100 Hz to 1 kHz: 0.001 <= step_s <= 0.01"
         )
-    sc = load_scenario(scenario if scenario else scenario_path) if (scenario or scenario_path) else None
+    scenario_file = scenario or scenario_path
+    sc = load_scenario(scenario_file) if scenario_file else None
     if iterations is not None:
         source = "--iterations"
-    elif scenario:  # the rehearsal scenario's count, not the system file's
+    elif scenario and sc is not None:  # the rehearsal scenario's count, not the system file's
         iterations, source = sc.scenario.iterations, f"the scenario {scenario}"
     else:
         source = "the system file" if spec.system.iterations else "the scenario"
     with hil_components(dry_run):
-        built = BuiltSystem(spec, Path(path), sc, None, iterations)
+        built = BenchSystem(spec, Path(path), sc, None, iterations)
     built.iterations_source = source
     return built
 
@@ -103,8 +110,10 @@ def run_bench(
     say=print,
     on_latch=None,
     realtime_priority: int = 0,
+    progress=None,
 ) -> dict:
-    """Pre-flight, confirm, run, save. Returns hil.json's content."""
+    """Pre-flight, confirm, run, save. Returns hil.json's content. ``progress``: called with the master
+    after every step of the real-time loop."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     c = built.controller
@@ -145,7 +154,7 @@ def run_bench(
         )
         master.log = log
         master.initialize(0.0)
-        master.run_realtime(built._steps())
+        master.run_realtime(built._steps(), progress=progress)
     except KeyboardInterrupt:
         master.stop_robots()  # first
         error = "interrupted (KeyboardInterrupt): robots stopped"
@@ -187,6 +196,9 @@ def run_bench(
 
 def run_from_log(built: BuiltSystem, log_path: Path, error: str | None = None) -> MethodRun:
     """The run as the co-simulation's :class:`MethodRun`, rebuilt from the MCAP log alone."""
+    c = built.controller
+    if c is None or built.method is None:
+        raise WplError(f"{built.file}: a system without a controller has no iterations to read from a log")
     data = read_log(log_path)
     rec = Recorder(data["columns"])
     for row in data["samples"]:
@@ -205,17 +217,16 @@ def run_from_log(built: BuiltSystem, log_path: Path, error: str | None = None) -
             arr["next_waypoints"],
         )
         records.append(IterationRecord(s, it["t_start_s"], it["t_end_s"]))
-    c = built.controller
     forces = sources_of(built.system, [f"{c.name}.force_{a}_N" for a in "xyz"])
     return MethodRun(built.method, rec, records, len(rec), error, forces, position_columns(built.system, c.name))
 
 
 def write_results(built: BuiltSystem, log_path: Path, out: Path, error: str | None) -> dict:
     """metrics.json, time series, Fig. 7a/8a/9, Table II: all from the log."""
-    if built.controller is None:
+    if built.controller is None or built.scenario is None:
         return {}
     from ..report.experiment import write_system_results
-    from ..reproduce import method_metrics
+    from ..report.metrics import method_metrics
 
     run = run_from_log(built, log_path, error)
     if not run.records:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import signal
 import sys
@@ -9,12 +10,17 @@ import threading
 import time
 from pathlib import Path
 
+from .. import progress as progress_
 
-def add_parser(sub) -> None:
+
+def add_parser(sub, formatter_class=argparse.HelpFormatter) -> None:
+    """``wpl-mbd hil`` and its subcommands on ``sub``; ``formatter_class``: of the ``hil`` help."""
     p = sub.add_parser(
         "hil",
-        help="hardware in the loop: run a bench system, start the FT300 simulator or the Sawyer twin",
-        description="Hardware in the loop (docs/hil.md).",
+        help="hardware in the loop: bench runs, FT300 simulator, twin",
+        description="Hardware in the loop (docs/hil.md): run a bench system file, or start the FT300 "
+        "simulator or the Sawyer digital twin on their own.",
+        formatter_class=formatter_class,
     )
     hs = p.add_subparsers(dest="hil_command", required=True, metavar="HIL_COMMAND")
     r = hs.add_parser(
@@ -24,7 +30,9 @@ def add_parser(sub) -> None:
         "real-time run with safety limits and an MCAP log (run.mcap), then metrics.json, "
         "figures and hil.json from the log.",
     )
-    r.add_argument("system", help="system file, e.g. models/systems/hil-sawyer.toml")
+    r.add_argument(
+        "system", metavar="SYSTEM_FILE", help="system file with hil slots, e.g. models/systems/hil-sawyer.toml"
+    )
     r.add_argument("--dry-run", action="store_true", help="replace each hil device by its simulator / digital twin")
     r.add_argument("--yes", action="store_true", help="do not ask for confirmation after the pre-flight")
     r.add_argument("--out", help="output folder (default results/<system>-hil[-dry-run]/)")
@@ -48,10 +56,11 @@ def add_parser(sub) -> None:
         metavar="P",
         help="run the loop thread SCHED_FIFO at priority P (1-99; Linux, needs CAP_SYS_NICE)",
     )
+    progress_.add_option(r)
     r.set_defaults(func=cmd_run)
     s = hs.add_parser(
         "ft300-sim",
-        help="start the FT300 simulator on a pty and print its device path",
+        help="start the FT300 simulator on a pty, print its device path",
         description="A simulated Robotiq FT 300 (Modbus RTU + 100 Hz stream) on a pseudo-terminal; runs until Ctrl-C.",
     )
     s.add_argument(
@@ -63,6 +72,7 @@ def add_parser(sub) -> None:
         help="constant force streamed, N",
     )
     s.add_argument("--link", help="device path to create (a symlink to the pty; default in a temp folder)")
+    progress_.add_option(s)
     s.set_defaults(func=cmd_ft300_sim)
     t = hs.add_parser(
         "sawyer-twin",
@@ -71,6 +81,7 @@ def add_parser(sub) -> None:
     )
     t.add_argument("--port", type=int, default=9090, help="TCP port (0: any free port); default 9090")
     t.add_argument("--dart", default="{}", help="DART Sawyer parameters as JSON (gains, task origin, start)")
+    progress_.add_option(t)
     t.set_defaults(func=cmd_sawyer_twin)
 
 
@@ -129,7 +140,23 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
+def _ask_reset(master, yes: bool) -> bool:
+    """After a safe stop: whether to resume (the operator typed 'reset' and the limits hold again)."""
+    print(f"SAFE STOP: {master.safety.latched}", file=sys.stderr, flush=True)
+    if yes:
+        return False
+    while input("robot stopped. type 'reset' to resume once clear, 'end' to end the run: ").strip() == "reset":
+        if master.safety.reset(master.values, master._learning()):
+            return True
+        print(
+            f"still violated: {'; '.join(master.safety.violations(master.values, master._learning()))}",
+            file=sys.stderr,
+        )
+    return False
+
+
 def cmd_run(args) -> int:
+    from ..assembly.run import progress_hook
     from .bench import load_bench, run_bench
 
     if args.iterations is not None and not 1 <= args.iterations <= 1000:
@@ -139,20 +166,22 @@ def cmd_run(args) -> int:
     out = Path(args.out or f"results/{name}-hil{'-dry-run' if args.dry_run else ''}")
 
     def on_latch(master) -> bool:
-        print(f"SAFE STOP: {master.safety.latched}", file=sys.stderr, flush=True)
-        if args.yes:
-            return False
-        while input("robot stopped. type 'reset' to resume once clear, 'end' to end the run: ").strip() == "reset":
-            if master.safety.reset(master.values, master._learning()):
-                return True
-            print(
-                f"still violated: {'; '.join(master.safety.violations(master.values, master._learning()))}",
-                file=sys.stderr,
-            )
-        return False
+        with args.progress.paused():
+            return _ask_reset(master, args.yes)
 
     t = time.monotonic()
-    summary = run_bench(built, out, args.yes, args.dry_run, on_latch=on_latch, realtime_priority=args.realtime_priority)
+    with args.progress.iterations(built.iterations, name) as bar:
+        c = built.controller
+        hook = progress_hook(c, bar.run(built.method, built.iterations), built.spec.system.step_s) if c else None
+        summary = run_bench(
+            built,
+            out,
+            args.yes,
+            args.dry_run,
+            on_latch=on_latch,
+            realtime_priority=args.realtime_priority,
+            progress=hook,
+        )
     tm = summary["timing"]
     print(
         f"{tm['points']} points at {tm['rate_Hz']:g} Hz in {time.monotonic() - t:.1f} s: jitter p50 "

@@ -16,6 +16,7 @@ import subprocess
 import sys
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError, WplError
 from . import ft300_component, sawyer_component
@@ -59,6 +60,7 @@ class TwinProcess:
             preexec_fn=_die_with_parent,
             start_new_session=True,
         )  # a Ctrl-C at the terminal reaches the run, not the "robot"
+        assert self.proc.stdout is not None  # stdout=PIPE
         line = self.proc.stdout.readline()
         if not line.startswith("sawyer twin: ws://"):
             self.stop()
@@ -99,7 +101,7 @@ class _DryRunSawyer(SawyerComponent):
                 self.twin = None
 
 
-_state = {"dry_run": None, "built": None}  # set inside hil_components()
+_state: dict[str, Any] = {"dry_run": None, "built": None}  # set inside hil_components()
 
 
 def _start(scenario) -> dict:

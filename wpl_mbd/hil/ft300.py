@@ -15,6 +15,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import serial
 from pymodbus.client import ModbusSerialClient
@@ -77,9 +78,15 @@ class Ft300:
             raise Ft300Error(f"FT300 at {self.port}: cannot open the serial port (19200 8N1)")
         self._client = client
 
+    def _modbus(self) -> ModbusSerialClient:
+        """The open Modbus client; AttributeError when there is none (before ``open``, or dropped)."""
+        if self._client is None:
+            raise AttributeError(f"FT300 at {self.port}: no open Modbus client")
+        return self._client
+
     def _read(self, address: int, count: int) -> list[int]:
         try:
-            rr = self._client.read_holding_registers(address, count=count, device_id=self.slave)
+            rr = self._modbus().read_holding_registers(address, count=count, device_id=self.slave)
         except ModbusException as exc:
             raise Ft300Error(f"FT300 at {self.port}: reading register {address} (slave {self.slave}): {exc}") from None
         if rr.isError():
@@ -88,7 +95,7 @@ class Ft300:
 
     def _write(self, address: int, values: list[int]) -> None:
         try:
-            rr = self._client.write_registers(address, values, device_id=self.slave)
+            rr = self._modbus().write_registers(address, values, device_id=self.slave)
         except ModbusException as exc:
             raise Ft300Error(f"FT300 at {self.port}: writing register {address} (slave {self.slave}): {exc}") from None
         if rr.isError():
@@ -114,7 +121,7 @@ class Ft300:
 
     def _send_stop_run(self) -> None:
         """The 0xFF run that ends stream mode: 50 bytes, repeated for 0.5 s, then flush."""
-        ser = self._client.socket
+        ser: Any = self._modbus().socket  # the pyserial port (untyped)
         end = time.monotonic() + P.STOP_DURATION_S
         while time.monotonic() < end:
             ser.write(bytes([P.STOP_BYTE]) * P.STOP_RUN_BYTES)
@@ -151,7 +158,8 @@ class Ft300:
     def _drop(self) -> None:
         self.connected = False
         try:
-            self._client.close()
+            if self._client is not None:
+                self._client.close()
         except Exception:  # a vanished device may fail to close; the port is gone either way
             pass
         self._client = None
@@ -169,7 +177,7 @@ class Ft300:
                     self._stop.wait(self.reconnect_period_s)
                     continue
             try:
-                ser = self._client.socket
+                ser: Any = self._modbus().socket  # AttributeError when a close() dropped the client
                 ser.timeout = 0.005
                 data = ser.read(max(1, ser.in_waiting))
             except (OSError, serial.SerialException, TypeError, AttributeError) as exc:
@@ -187,8 +195,8 @@ class Ft300:
         tare = self._tare_counts
         counts = [c - t for c, t in zip(frame.counts, tare)]
         sample = Sample(
-            tuple(c * P.FORCE_PER_COUNT_N for c in counts[:3]),
-            tuple(c * P.MOMENT_PER_COUNT_N_M for c in counts[3:]),
+            P.scaled3(counts[:3], P.FORCE_PER_COUNT_N),
+            P.scaled3(counts[3:], P.MOMENT_PER_COUNT_N_M),
             now,
         )
         with self._lock:

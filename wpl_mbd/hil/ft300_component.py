@@ -13,11 +13,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 from ..components.protocol import Component, ComponentDescription, Port
 from ..errors import ConfigError
 from .parameters import checked_parameters
 from .safety import ISO_TS_15066_HAND_QUASI_STATIC_N
+
+if TYPE_CHECKING:
+    from .ft300 import Ft300
 
 SLAVE_ID, RATE_HZ = 9, 100.0  # the FT 300's Modbus id and stream rate (ft300_protocol)
 
@@ -93,7 +97,7 @@ class Ft300Component(Component):
         self.period_s = 1.0 / float(parameters["sample_rate_Hz"])
         self.max_force_N = float(parameters["max_force_N"])
         self.stale_after_s = float(parameters["stale_after_s"])
-        self.driver = None  # the Ft300 driver once connected
+        self.driver: Ft300 | None = None  # the Ft300 driver once connected
 
     @property
     def port(self) -> str:
@@ -122,6 +126,7 @@ class Ft300Component(Component):
 
     def get_outputs(self) -> dict[str, float]:
         d = self.driver
+        assert d is not None  # connected by initialize
         s = d.latest()
         now = time.monotonic()
         force = s.force_N if s else (0.0, 0.0, 0.0)

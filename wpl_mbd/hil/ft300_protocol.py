@@ -8,6 +8,7 @@ is pymodbus's (``FramerRTU.compute_CRC``), not ours.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from pymodbus.framer.rtu import FramerRTU
@@ -28,9 +29,15 @@ STOP_BYTE, STOP_RUN_BYTES, STOP_DURATION_S = 0xFF, 50, 0.5
 RATE_HZ = 100.0
 
 
-def crc16_modbus(data: bytes) -> bytes:
+def crc16_modbus(data: bytes | bytearray) -> bytes:
     """CRC-16/MODBUS of ``data`` as the two bytes sent on the wire (low byte first)."""
     return FramerRTU.compute_CRC(bytes(data)).to_bytes(2, "big")  # pymodbus returns it byte-swapped
+
+
+def scaled3(counts: Sequence[int], per_count: float) -> tuple[float, float, float]:
+    """Three counts (Fx Fy Fz, or Mx My Mz) in SI units."""
+    x, y, z = counts
+    return x * per_count, y * per_count, z * per_count
 
 
 @dataclass(frozen=True)
@@ -41,11 +48,11 @@ class Frame:
 
     @property
     def force_N(self) -> tuple[float, float, float]:
-        return tuple(c * FORCE_PER_COUNT_N for c in self.counts[:3])
+        return scaled3(self.counts[:3], FORCE_PER_COUNT_N)
 
     @property
     def moment_N_m(self) -> tuple[float, float, float]:
-        return tuple(c * MOMENT_PER_COUNT_N_M for c in self.counts[3:])
+        return scaled3(self.counts[3:], MOMENT_PER_COUNT_N_M)
 
 
 def encode_frame(counts) -> bytes:
@@ -80,7 +87,7 @@ class FrameParser:
     def feed(self, data: bytes) -> list[Frame]:
         """Frames completed by ``data`` (in order)."""
         self._buf += data
-        out = []
+        out: list[Frame] = []
         buf = self._buf
         while True:
             i = buf.find(START)

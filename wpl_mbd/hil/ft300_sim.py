@@ -21,11 +21,12 @@ import threading
 import time
 import tty
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pymodbus.constants import ExcCodes
 from pymodbus.framer.rtu import FramerRTU
-from pymodbus.pdu import ExceptionResponse
+from pymodbus.pdu import ExceptionResponse, ModbusPDU
 from pymodbus.pdu.decoders import DecodePDU
 from pymodbus.pdu.register_message import (
     ReadHoldingRegistersRequest,
@@ -36,7 +37,7 @@ from pymodbus.pdu.register_message import (
 
 from . import ft300_protocol as P
 
-IDENTIFICATION = {"firmware": "1.0.0", "serial_number": 0x00012345, "production_year": 2026}
+IDENTIFICATION: dict[str, Any] = {"firmware": "1.0.0", "serial_number": 0x00012345, "production_year": 2026}
 
 
 def _text_registers(text: str, count: int) -> list[int]:
@@ -90,9 +91,10 @@ class Ft300Simulator:
         self.overflow_bytes = 0
         self._ff_run = 0
         self._buf = bytearray()
-        self._master = self._slave = None
+        self._master: int | None = None  # the pty's file descriptors while plugged in
+        self._slave: int | None = None
         self._running = False
-        self._thread = None
+        self._thread: threading.Thread | None = None
 
     # -- device -----------------------------------------------------------------------------
     def _plug(self) -> None:
@@ -272,6 +274,7 @@ class Ft300Simulator:
         start = False
         with self._lock:
             counts = list(self._counts)
+        resp: ModbusPDU
         if isinstance(req, ReadHoldingRegistersRequest):
             regs = []
             for a in range(req.address, req.address + req.count):

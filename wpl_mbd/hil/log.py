@@ -12,12 +12,14 @@ whole record.
 from __future__ import annotations
 
 import json
+import struct
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message
+from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -95,10 +97,16 @@ def read_log(path: str | Path) -> dict:
     Returns ``columns``, ``samples`` (n x (2 + len(columns)): t_s, wall_s, values; a missing value
     is NaN), ``events``, ``iterations``, ``timing``, ``meta`` and ``complete`` (False when the
     file ends before the MCAP footer)."""
-    channels, out = (
-        {},
-        {"columns": [], "rows": [], "events": [], "iterations": [], "timing": None, "meta": {}, "complete": False},
-    )
+    channels: dict[int, str] = {}
+    out: dict[str, Any] = {
+        "columns": [],
+        "rows": [],
+        "events": [],
+        "iterations": [],
+        "timing": None,
+        "meta": {},
+        "complete": False,
+    }
     with open(path, "rb") as f:
         try:
             for rec in StreamReader(f).records:
@@ -118,11 +126,11 @@ def read_log(path: str | Path) -> dict:
                         out["iterations"].append(data)
                     elif topic == "/wpl/timing":
                         out["timing"] = data
-                elif type(rec).__name__ == "Metadata" and rec.name == "run":
+                elif isinstance(rec, Metadata) and rec.name == "run":
                     out["meta"] = {k: json.loads(v) for k, v in rec.metadata.items()}
-                elif type(rec).__name__ == "Footer":
+                elif isinstance(rec, Footer):
                     out["complete"] = True
-        except (McapError, EOFError, ValueError, KeyError, json.JSONDecodeError):
+        except (McapError, EOFError, ValueError, KeyError, json.JSONDecodeError, struct.error):  # cut mid-record
             pass  # the file ends inside a record: everything before it stands
     n = 2 + len(out["columns"])
     out["samples"] = np.array(out.pop("rows"), dtype=float).reshape(-1, n)

@@ -157,8 +157,8 @@ class RealtimeMaster(Master):
             self._current = None
             record = self.steps % self.record_every == 0
             self._guarded(self._exchange, record)  # a component's failure named with where and when
-            if self.safety.check(self.values, self._learning()):
-                reason = self.safety.latched
+            reason = self.safety.check(self.values, self._learning())  # the latched reason, or None
+            if reason:
                 self._latch(reason)
                 if self.on_latch is None or not self.on_latch(self):
                     raise SafeStop(f"safe stop at t = {self.t:.3f} s: {reason}")

@@ -11,7 +11,9 @@ Defaults and sources:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +36,7 @@ class SafetyMonitor:
     _last_target: dict = field(default_factory=dict)
     _pending: dict = field(default_factory=dict)  # robot -> the (end, speed) the last violations() checked
 
-    def violations(self, values: dict, learning: bool) -> list[str]:
+    def violations(self, values: Mapping[str, Mapping[str, Any]], learning: bool) -> list[str]:
         found = []
         for s in self.sensors:
             v = values[s.name]
@@ -76,7 +78,7 @@ class SafetyMonitor:
                     )
         return found
 
-    def check(self, values: dict, learning: bool) -> str | None:
+    def check(self, values: Mapping[str, Mapping[str, Any]], learning: bool) -> str | None:
         """The first new violation (and latch it), or None; commands may go out only on None."""
         if self.latched:
             return self.latched
@@ -90,7 +92,7 @@ class SafetyMonitor:
                 self._last_target[r.name] = nxt[0]
         return None
 
-    def reset(self, values: dict, learning: bool) -> bool:
+    def reset(self, values: Mapping[str, Mapping[str, Any]], learning: bool) -> bool:
         """Clear the latch if every check passes now; True when cleared."""
         if self.violations(values, learning):
             return False

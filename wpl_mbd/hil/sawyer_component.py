@@ -26,6 +26,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from ..components.sawyer_model import JOINT_NAMES
 from ..errors import ComponentError, ConfigError
 from . import ros_messages as M
 from .parameters import checked_parameters
+
+if TYPE_CHECKING:
+    from .torque_law import ImpedanceLaw
 
 AXES = ("x", "y", "z")
 #: The DART Sawyer's default task origin in the base frame (m), ``dart_sawyer.TASK_ORIGIN_M``
@@ -126,7 +130,10 @@ class _Latest:
     """The latest message of a topic with its arrival time (time.monotonic), and a rate."""
 
     def __init__(self) -> None:
-        self.msg, self.arrival_s, self.count, self.first_s = None, None, 0, None
+        self.msg: dict[str, Any] | None = None  # a rosbridge message (JSON object)
+        self.arrival_s: float | None = None
+        self.count = 0
+        self.first_s: float | None = None
         self.lock = threading.Lock()
 
     def __call__(self, msg) -> None:
@@ -140,6 +147,7 @@ class _Latest:
         with self.lock:
             if self.count < 2:
                 return 0.0
+            assert self.arrival_s is not None and self.first_s is not None  # set by the first message
             return (self.count - 1) / max(1e-9, self.arrival_s - self.first_s)
 
 
@@ -163,11 +171,11 @@ class SawyerComponent(Component):
         )
         self.joint_speed_limits = float(p["joint_speed_fraction"]) * np.array(URDF_JOINT_SPEED_RAD_PER_S)
         self.start_m = tuple(float(v) for v in start_m)  # torque level: the posture is the IK of the start
-        self.law = None
+        self.law: ImpedanceLaw | None = None  # torque level: set by initialize
         self.segment_source: Callable[[], tuple] | None = None  # () -> (end (3,), speed m/s)
         #: the segment the safety monitor cleared at this point (SafetyMonitor.check); the only one do_step sends
         self.cleared_target: tuple | None = None
-        self.ros = None
+        self.ros: Any = None  # the roslibpy.Ros connection, once connected
         self.stopped = False
         self.goals_sent = 0
         self.cancels_sent = 0
@@ -273,6 +281,7 @@ class SawyerComponent(Component):
             es, ea = self._endpoint.msg, self._endpoint.arrival_s
         with self._joints.lock:
             js, ja = self._joints.msg, self._joints.arrival_s
+        assert es is not None and js is not None and ea is not None and ja is not None  # connect() waited for both
         pos = np.array(M.unvec(es["pose"]["position"])) - self.origin
         vel = M.unvec(es["twist"]["linear"])
         out = {f"pos_{a}_m": float(pos[i]) for i, a in enumerate(AXES)}
@@ -308,6 +317,7 @@ class SawyerComponent(Component):
             return
         if self.level == "torque":
             q, dq = self._joint_state()
+            assert self.law is not None  # set by initialize at the torque level
             tau = self.law.torque(q, dq, self._ref, self._ref_vel)
             self._publish(M.JOINT_COMMAND, M.joint_command_torque(JOINT_NAMES, tau))
             self.last_sent = "torque"

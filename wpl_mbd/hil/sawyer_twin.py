@@ -31,6 +31,7 @@ import json
 import math
 import threading
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -39,6 +40,9 @@ from websockets.asyncio.server import serve
 from ..components.dart_sawyer import DartSawyer
 from ..components.sawyer_model import JOINT_NAMES
 from . import ros_messages as M
+
+if TYPE_CHECKING:
+    from ..components.sawyer_model import SawyerModel
 
 STATE_RATE_HZ = 100.0
 STATUS_RATE_HZ = 10.0
@@ -53,10 +57,11 @@ class _Motion:
         self.speed = float(speed)
         lengths = [float(np.linalg.norm(b - a)) for a, b in zip(self.points, self.points[1:])]
         self.ends = np.cumsum([0.0] + [length / self.speed for length in lengths])
-        self.t0 = None
+        self.t0: float | None = None  # wall time of the start, set by the first control step
 
     def at(self, t: float):
         """(position, velocity, index of the last waypoint reached or -1, done)."""
+        assert self.t0 is not None  # the control step sets t0 before it asks
         s = t - self.t0
         if s >= self.ends[-1]:
             return self.points[-1], np.zeros(3), len(self.points) - 2, True
@@ -93,14 +98,17 @@ class SawyerTwin:
         self._goal_id: str | None = None
         self._hold = None
         self._force = np.zeros(3)
-        self._last_heartbeat = None
+        self._last_heartbeat: float | None = None
         self._interaction_ok = False
         self._events: list[tuple[str, dict]] = []  # (topic, msg) to publish from the loop
         self.overruns = 0
         self.steps = 0
         self._running = False
-        self._raw = None  # torque mode: (world, skeleton, hand, SawyerModel) of the twin's own arm
-        self._effort, self._effort_at, self._q_hold = None, None, None
+        # torque mode: (world, skeleton, hand, SawyerModel) of the twin's own arm
+        self._raw: tuple[Any, Any, Any, SawyerModel] | None = None
+        self._effort: list[float] | None = None  # the last torque command, and when it came
+        self._effort_at: float | None = None
+        self._q_hold: np.ndarray | None = None
         self._joint_timeout_s = COMMAND_TIMEOUT_S
         self._last_tau = np.zeros(7)
 
@@ -182,10 +190,15 @@ class SawyerTwin:
         self._halt("torque mode", M.ABORTED)
 
     def _torque_step(self) -> None:
+        assert self._raw is not None  # called in torque mode only
         world, skel, hand, model = self._raw
         wall = time.monotonic()
         with self._lock:
-            fresh = self._effort is not None and wall - self._effort_at <= self._joint_timeout_s
+            fresh = (
+                self._effort is not None
+                and self._effort_at is not None  # set with _effort
+                and wall - self._effort_at <= self._joint_timeout_s
+            )
             effort, force = (np.array(self._effort) if fresh else None), self._force.copy()
             if not fresh and self._q_hold is None:
                 self._q_hold = np.array(skel.getPositions())
@@ -193,6 +206,7 @@ class SawyerTwin:
             hold = self._q_hold
         q, dq = np.array(skel.getPositions()), np.array(skel.getVelocities())
         if effort is None:
+            assert hold is not None  # set above when the effort is not fresh
             w = 2 * math.pi * 5.0
             tau = model.mass_matrix() @ (w * w * (hold - q) - 2 * w * dq) + model.coriolis() + model.gravity()
         else:
@@ -384,7 +398,8 @@ class SawyerTwin:
             self._on_publish(op["topic"], op.get("msg", {}))
             self._wake.set()
         elif kind == "call_service":
-            values, ok = {}, True
+            values: dict[str, object] | str = {}
+            ok = True
             if op.get("service") == M.TWIN_LAST_COMMAND:
                 last = self.last_command() or {}
                 values = {"kind": last.get("kind", ""), "count": len(self.commands)}

@@ -84,19 +84,23 @@ class WaypointMethod:
         return self.waypoints.copy()
 
     def start(self, force: np.ndarray) -> Decision:
+        assert self.walker is not None  # set by begin_iteration
         return self.walker.start(self._mask * force)
 
     def observe(self, position: np.ndarray, force: np.ndarray, reached: bool) -> Decision:
         """Path point p_n with measured force F_h (only the learned axes are seen)."""
+        assert self.walker is not None  # set by begin_iteration
         return self.walker.observe(position, self._mask * force, reached)
 
     def finish_waypoint(self, force: np.ndarray) -> Decision:
         """The current end point P* is final without being reached (force: this path point's F_h)."""
+        assert self.walker is not None  # set by begin_iteration
         return self.walker.finish(self._mask * force)
 
     def end_iteration(self) -> IterationSummary:
         """Close iteration t and compute W_{t+1}."""
         w = self.walker
+        assert w is not None  # set by begin_iteration
         if self.adam is not None:
             self.adam.end_iteration()
         forces = w.forces(self.params.ilc_force_sample)

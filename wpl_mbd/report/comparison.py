@@ -2,30 +2,48 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 PAPER_ITERATIONS = {"proposed": 3, "adam": 5, "ilc": 7}
+#: why proposed and Adam-only converge at the same iteration, and what separates them below the threshold
+TIE_NOTE = 'docs/paper-notes.md §16, "What the faithful reading gives"'
 
 
-def _fmt(k) -> str:
+def _fmt(k: int | None) -> str:
     return "not within the run" if k is None else str(k)
 
 
-def _rank(a, b) -> str:
-    """Whether a converges in fewer iterations than b (None = not within the run)."""
+def _rank(a: int | None, b: int | None) -> str:
+    """Whether a converges in fewer iterations than b (None = not within the run); ``tie`` if at the same one."""
     if a is None and b is None:
         return "undetermined (neither within the run)"
     if a is None:
         return "no"
+    if a == b:
+        return f"tie (both at iteration {a})"
     return "yes" if (b is None or a < b) else "no"
 
 
-def _order_verdict(c: dict) -> str:
-    pa, ai = _rank(c["proposed"], c["adam"]), _rank(c["adam"], c["ilc"])
-    return f"proposed < adam: {pa}; adam < ilc: {ai}"
+def _order_verdict(c: dict[str, int | None]) -> str:
+    p, a, i = c["proposed"], c["adam"], c["ilc"]
+    pa = f"tie (both at iteration {p}; {TIE_NOTE})" if p is not None and p == a else _rank(p, a)
+    return f"proposed < adam: {pa}; adam < ilc: {_rank(a, i)}"
+
+
+def _iterations_verdict(method: str, conv: dict[str, int | None]) -> str:
+    """Our iterations to converge against the paper's, and a tie of proposed and Adam-only."""
+    k, paper = conv[method], PAPER_ITERATIONS[method]
+    verdict = (
+        "matches"
+        if k == paper
+        else ("faster than the paper" if k is not None and k < paper else "slower than the paper")
+    )
+    other = {"proposed": "adam", "adam": "proposed"}.get(method)
+    if other is not None and k is not None and k == conv[other]:
+        verdict += f"; tie with {other} ({TIE_NOTE})"
+    return verdict
 
 
 def comparison_markdown(scenario_name: str, metrics: dict, criterion: str, tolerance_m: float, iterations: int) -> str:
+    """comparison.md of ``metrics`` (metrics.json's ``methods``: the four methods) under ``criterion``."""
     conv = {m: metrics[m]["iterations_to_converge"] for m in PAPER_ITERATIONS}
     alt = {m: metrics[m]["iterations_to_converge_alternative"] for m in PAPER_ITERATIONS}
     f3 = {
@@ -53,12 +71,9 @@ def comparison_markdown(scenario_name: str, metrics: dict, criterion: str, toler
         "|---|---|---|---|---|",
     ]
     for m, paper in PAPER_ITERATIONS.items():
-        verdict = (
-            "matches"
-            if conv[m] == paper
-            else ("faster than the paper" if conv[m] is not None and conv[m] < paper else "slower than the paper")
+        lines.append(
+            f"| iterations to converge, {m} | {paper} | {_fmt(conv[m])} | {_fmt(alt[m])} | {_iterations_verdict(m, conv)} |"
         )
-        lines.append(f"| iterations to converge, {m} | {paper} | {_fmt(conv[m])} | {_fmt(alt[m])} | {verdict} |")
     lines.append(
         f"| ordering proposed < adam < ilc | 3 < 5 < 7 | {_fmt(conv['proposed'])}, {_fmt(conv['adam'])}, "
         f"{_fmt(conv['ilc'])} | {_fmt(alt['proposed'])}, {_fmt(alt['adam'])}, {_fmt(alt['ilc'])} | "
@@ -94,8 +109,3 @@ def comparison_markdown(scenario_name: str, metrics: dict, criterion: str, toler
             lines.append(f"\nThe run stopped early: {metrics[m]['error']}")
         lines.append("")
     return "\n".join(lines) + "\n"
-
-
-def write_comparison(path: Path, text: str) -> Path:
-    Path(path).write_text(text)
-    return Path(path)

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-STYLES = {
+STYLES: dict[str, dict[str, Any]] = {
     "proposed": dict(marker="o", ls="-"),
     "adam": dict(marker="s", ls="--", ms=8, mfc="none"),
     "ilc": dict(marker="^", ls="-."),

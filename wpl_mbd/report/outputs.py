@@ -40,7 +40,7 @@ def run_note(status: str | None) -> dict | None:
 
 def write_metrics(path: Path, scenario: str, methods: dict[str, dict], status: str | None = None) -> Path:
     """``{"scenario": ..., "run": {...}, "methods": {NAME: {"iterations": [...], "iterations_to_converge": K, ...}}}``."""
-    data = {"scenario": scenario}
+    data: dict[str, object] = {"scenario": scenario}
     if status is not None:
         data["run"] = run_note(status)
     data["methods"] = methods

@@ -46,17 +46,19 @@ def is_run_file(name: str) -> bool:
 
 
 def _size(n: float) -> str:
-    for unit in ("B", "kB", "MB", "GB", "TB"):
-        if n < 1000 or unit == "TB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000:
+            return f"{n:.0f} B" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1000
+    return f"{n:.1f} TB"
 
 
 class RunFolder:
     """A locked output folder; release it with :meth:`release` (or use it as a context manager)."""
 
     def __init__(self, path: Path, fd: int) -> None:
-        self.path, self._fd = path, fd
+        self.path = path
+        self._fd: int | None = fd  # None once released
         self.replaced: list[str] = []  # entries cleared by claim (overwrite / replace_previous)
 
     # ------------------------------------------------------------------ claiming

@@ -17,6 +17,7 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 from . import atomic
@@ -51,7 +52,7 @@ def file_hash(path: str | os.PathLike) -> str:
 def versions() -> dict[str, str | None]:
     from importlib import metadata
 
-    from .. import __version__
+    from ..version import __version__
 
     out: dict[str, str | None] = {"wpl-mbd": __version__, "python": platform.python_version()}
     for name in PACKAGES:
@@ -82,7 +83,7 @@ class Manifest:
         command: list[str],
         kind: str,
         config: dict,
-        inputs: list[str | os.PathLike] = (),
+        inputs: Iterable[str | os.PathLike] = (),
     ) -> Manifest:
         """Write run.json with status ``running``."""
         config = json_safe(config)

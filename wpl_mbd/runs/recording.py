@@ -9,6 +9,7 @@ series. ``load_method_run`` turns both back into a :class:`~wpl_mbd.assembly.Met
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,6 +17,9 @@ from ..components.controller import IterationRecord
 from ..learning.methods import IterationSummary
 from .signals import critical
 from .stream import JsonLines, TimeseriesWriter, read_json_lines, read_timeseries
+
+if TYPE_CHECKING:
+    from ..cosim.recorder import Recorder
 
 
 def timeseries_name(method: str | None) -> str:
@@ -66,10 +70,10 @@ class MethodRecording:
         self.folder, self.method, self.on_start = Path(folder), method, on_start
         self._writer: TimeseriesWriter | None = None
         self._iterations: JsonLines | None = None
-        self._recorder = None
+        self._recorder: Recorder | None = None
         self.written = 0  # iteration records written
 
-    def attach(self, recorder, force_columns=(), position_columns=()) -> None:
+    def attach(self, recorder: Recorder, force_columns=(), position_columns=()) -> None:
         """Stream ``recorder``'s rows to the time-series file from now on."""
         self._writer = TimeseriesWriter(self.folder / timeseries_name(self.method), recorder.columns)
         recorder.stream_to(self._writer)
@@ -87,6 +91,7 @@ class MethodRecording:
 
     def iteration(self, record: IterationRecord) -> None:
         """An iteration ended: flush the time series, then append its record (an interrupt waits for both)."""
+        assert self._recorder is not None and self._iterations is not None, "attach() a method's recorder first"
         with critical():
             self._recorder.flush()
             self._iterations.append(record_to_json(record))

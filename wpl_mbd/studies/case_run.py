@@ -192,7 +192,7 @@ def analysis_prediction(built, analysis: dict) -> dict:
 def run_case(case: dict, file: str = "<study>") -> dict:
     """Run one case; returns its result (never raises: an error is recorded with its message)."""
     from ..evaluation.metrics import iterations_to_converge
-    from ..reproduce import method_metrics
+    from ..report.metrics import method_metrics
 
     t0 = time.perf_counter()
     result = {

@@ -15,6 +15,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .interrupts import checkpoint
 from .spec import INTEGER_METRICS
 
 CASE_COLUMNS = (
@@ -87,6 +88,7 @@ def _atomic_write(table: pa.Table, path: Path) -> None:
     pq.write_table(table, tmp)
     with open(tmp, "rb") as fh:
         os.fsync(fh.fileno())
+    checkpoint("write-tmp")
     os.replace(tmp, path)
 
 

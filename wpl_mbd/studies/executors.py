@@ -12,10 +12,22 @@ import os
 import signal
 import uuid
 from collections import deque
-from multiprocessing.connection import wait
+from collections.abc import Callable
+from multiprocessing import forkserver, resource_tracker
+from multiprocessing.connection import Connection, wait
+from multiprocessing.process import BaseProcess
 from pathlib import Path
+from typing import Any
 
 from .case_run import run_case
+from .interrupts import SweepSignals, checkpoint, children_immune
+
+OnStart = Callable[[dict], None]
+OnDone = Callable[[dict, dict], None]
+#: After SIGTERM, a case process that has not ended within this time is killed.
+STOP_GRACE_S = 5.0
+#: How often the Dask executor looks for finished cases when it also watches for signals.
+POLL_S = 0.1
 
 #: Imported once by the forkserver, so a case's process starts with them (a missing one is skipped).
 _PRELOAD = [
@@ -58,24 +70,44 @@ class ProcessPerCase:
     def describe(self) -> str:
         return f"{self.workers} local process(es), one per case"
 
-    def run(self, cases: list[dict], file: str, on_start, on_done) -> None:
+    def run(
+        self,
+        cases: list[dict],
+        file: str,
+        on_start: OnStart,
+        on_done: OnDone,
+        signals: SweepSignals | None = None,
+    ) -> None:
+        """Run ``cases``; with ``signals``, stop at the first check after a SIGINT / SIGTERM (its
+        pipe wakes the wait): the running cases are terminated and not recorded, a case whose
+        process died after the signal is not recorded either (the signal may have killed it)."""
         pending = deque(cases)
-        running: dict = {}  # connection -> (process, case)
+        running: dict[Connection, tuple[BaseProcess, dict]] = {}
+        resource_tracker.ensure_running()  # first: its start unblocks SIGINT (it ignores SIGINT itself)
+        with children_immune():  # the forkserver, and every case process it forks, ignore a terminal's Ctrl-C
+            forkserver.ensure_running()
         try:
             while pending or running:
                 while pending and len(running) < self.workers:
+                    if signals is not None:
+                        signals.check()
                     case = pending.popleft()
                     recv, send = self.ctx.Pipe(duplex=False)
                     # not daemonic: a case may start processes of its own (isolated FMUs)
                     proc = self.ctx.Process(target=_child, args=(case, file, send), name=f"case-{case['case_id']}")
+                    running[recv] = (proc, case)  # before start: an exception in start() still terminates it
                     proc.start()
                     send.close()
-                    running[recv] = (proc, case)
+                    checkpoint("case-started")
                     on_start(case)
-                for conn in wait(list(running)):
-                    proc, case = running.pop(conn)
+                woken: list = [signals] if signals is not None else []
+                for ready in wait([*running, *woken]):
+                    if ready is signals:
+                        continue
+                    assert isinstance(ready, Connection)
+                    proc, case = running.pop(ready)
                     try:
-                        result = conn.recv()
+                        result = ready.recv()
                     except (EOFError, OSError):
                         proc.join()
                         code = proc.exitcode
@@ -85,14 +117,32 @@ class ProcessPerCase:
                             else f"exit code {code}"
                         )
                         result = crashed(case, f"the case's process died without a result ({how})")
-                    conn.close()
+                        if signals is not None and signals.requested:  # perhaps killed by the same Ctrl-C
+                            result = None
+                    ready.close()
                     proc.join()
-                    on_done(case, result)
+                    checkpoint("case-result")
+                    if result is not None:
+                        on_done(case, result)
+                if signals is not None:
+                    signals.check()
         finally:
-            for proc, _ in running.values():  # interrupted: unfinished cases are not recorded
-                proc.terminate()
-            for proc, _ in running.values():
-                proc.join()
+            _stop(proc for proc, _ in running.values())  # interrupted: unfinished cases are not recorded
+            for conn in running:
+                conn.close()
+            checkpoint("shutdown")
+
+
+def _stop(procs) -> None:
+    """Terminate the processes (SIGTERM), then kill what is still alive after STOP_GRACE_S."""
+    procs = [p for p in procs if p.pid is not None]
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(STOP_GRACE_S)
+        if proc.exitcode is None:
+            proc.kill()
+            proc.join()
 
 
 class DaskCluster:
@@ -156,26 +206,50 @@ class DaskCluster:
     def describe(self) -> str:
         return f"Dask cluster {self.address}" + (f" ({self.workers} workers)" if self.address == "local" else "")
 
-    def run(self, cases: list[dict], file: str, on_start, on_done) -> None:
+    def run(
+        self,
+        cases: list[dict],
+        file: str,
+        on_start: OnStart,
+        on_done: OnDone,
+        signals: SweepSignals | None = None,
+    ) -> None:
+        """As :meth:`ProcessPerCase.run`; with ``signals`` the finished futures are polled every
+        POLL_S (or at once when a signal comes), so an interrupt cancels the rest at the next check."""
         from distributed import as_completed
 
-        client = self._client()
-        futures = {}
+        with children_immune():  # a LocalCluster's workers ignore a terminal's Ctrl-C: the driver decides
+            client = self._client()
+        futures: dict[Any, dict] = {}
         try:
             for case in cases:
+                if signals is not None:
+                    signals.check()
                 fut = client.submit(run_case, case, file, key=f"case-{case['case_id']}-{uuid.uuid4().hex[:12]}")
                 futures[fut] = case
+                checkpoint("case-started")
                 on_start(case)
-            for fut in as_completed(list(futures)):
-                case = futures.pop(fut)
-                try:
-                    result = fut.result()
-                except Exception as exc:  # the worker died (KilledWorker) or the task could not run
-                    result = crashed(case, f"{type(exc).__name__}: {exc}")
-                on_done(case, result)
+            finished = as_completed(list(futures))
+            while futures:
+                batch = finished.next_batch(block=signals is None)
+                for fut in batch:
+                    case = futures.pop(fut)
+                    try:
+                        result = fut.result()
+                    except Exception as exc:  # the worker died (KilledWorker) or the task could not run
+                        if signals is not None and signals.requested:  # perhaps the same Ctrl-C
+                            continue
+                        result = crashed(case, f"{type(exc).__name__}: {exc}")
+                    checkpoint("case-result")
+                    on_done(case, result)
+                if signals is not None:
+                    signals.check()
+                    if not batch:
+                        signals.sleep(POLL_S)
         finally:
             for fut in futures:
                 fut.cancel()
             client.close()
             if self._cluster is not None:
                 self._cluster.close()
+            checkpoint("shutdown")

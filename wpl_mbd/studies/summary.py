@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..learning.ilc import ilc_contraction
+from ..runs.atomic import replacing, write_text
 from .cases import Study
 from .dataset import read_dataset
 
@@ -294,7 +295,7 @@ def figure_per_key(study: Study, cases: list[dict], key: str, path: Path) -> Pat
         ax.set_xlabel(key, fontsize=8)
         ax.grid(alpha=0.3)
     fig.subplots_adjust(left=0.06, right=0.99, top=0.88, bottom=0.25, wspace=0.35)
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     return path
 
 
@@ -343,7 +344,7 @@ def figure_analysis_map(study: Study, preds: list[dict], path: Path) -> Path:
     ax2.set_title("contraction per iteration", fontsize=9)
     ax2.grid(alpha=0.3)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.13, wspace=0.28)
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     return path
 
 
@@ -382,8 +383,14 @@ def figure_repetitions(study: Study, cases: list[dict], path: Path) -> Path:
             axes[metrics.index("mean_path_error_m")].axhline(tol, color="k", ls=":", lw=1)
     axes[0].legend(fontsize=7)
     fig.subplots_adjust(left=0.06, right=0.99, top=0.88, bottom=0.16, wspace=0.3)
-    fig.savefig(path, dpi=120)
+    _save(fig, path, dpi=120)
     return path
+
+
+def _save(fig, path: Path, dpi: int) -> None:
+    """The figure as ``path``, replaced atomically (an interrupt never leaves half a PNG)."""
+    with replacing(path, suffix=path.suffix) as tmp:
+        fig.savefig(tmp, dpi=dpi)
 
 
 def write_summary(study: Study, out: str | Path) -> Path:
@@ -414,5 +421,5 @@ def write_summary(study: Study, out: str | Path) -> Path:
             figure_repetitions(study, cases, fig_dir / "repetitions.png")
             figs.append("figures/repetitions.png")
     path = out / "summary.md"
-    path.write_text(markdown(study, cases, figs))
+    write_text(path, markdown(study, cases, figs))
     return path

@@ -1,23 +1,29 @@
-"""One run into one folder, start to end: claim and lock the folder, write run.json, stream each
-method's record, and at the end write the results (interrupts deferred) and the final status."""
+"""One run into one folder, start to end: claim and lock the folder (``wpl_mbd.runs``), write run.json,
+stream each method's record, and at the end write the results (:func:`.results.rebuild`, interrupts
+deferred) and the final status."""
 
 from __future__ import annotations
 
+import os
 import sys
+from collections.abc import Iterable
 from contextlib import ExitStack
 from pathlib import Path
+from types import EllipsisType
 
+from ..assembly.run import MethodRun, failure_text
 from ..errors import OutputError
-from .folder import RunFolder
-from .manifest import Manifest, status_of
-from .recording import MethodRecording
-from .signals import deferred_interrupts, interrupts_as_exceptions
+from ..runs.folder import RunFolder
+from ..runs.manifest import Manifest, status_of
+from ..runs.recording import MethodRecording
+from ..runs.signals import deferred_interrupts, interrupts_as_exceptions
+from .results import rebuild
 
 
 class RunSession:
     """A claimed run folder with its manifest. Use as a context manager around the run.
 
-    ``kind`` is ``scenario``, ``system`` or ``signals`` (see ``wpl_mbd.runs.manifest``). Inside
+    ``kind`` is ``scenario``, ``system`` or ``signals`` (see :mod:`wpl_mbd.runs.manifest`). Inside
     the ``with`` block SIGINT and SIGTERM raise ``Interrupted``; ``close(error)`` writes the
     results and the status; leaving the block without ``close`` (an exception) records the run as
     interrupted or failed and releases the lock.
@@ -39,7 +45,7 @@ class RunSession:
         kind: str,
         config: dict,
         *,
-        inputs=(),
+        inputs: Iterable[str | os.PathLike] = (),
         overwrite: bool = False,
         replace_previous: bool = False,
         estimate_bytes: int = 0,
@@ -69,15 +75,13 @@ class RunSession:
         self._recordings.append(recording)
         return recording
 
-    def method_done(self, run, method: str | None = ...) -> None:
-        """Note in run.json that ``run`` (a MethodRun) ended, with its steps and error."""
-        key = self._key(run.method if method is ... else method)
+    def method_done(self, run: MethodRun, method: str | None | EllipsisType = ...) -> None:
+        """Note in run.json that ``run`` ended, with its steps and error (under ``method``; default: the run's)."""
+        key = self._key(run.method if isinstance(method, EllipsisType) else method)
         self.manifest.method(key, steps=run.steps, error=run.error, done=True)
 
-    def close(self, error: str | None = None) -> dict:
+    def close(self, error: str | None = None) -> dict[str, dict]:
         """Write the results from the folder's files (interrupts deferred), then the final status."""
-        from .results import rebuild
-
         self._closed = True
         if self._watchdog is not None:
             self._watchdog.clear()
@@ -126,8 +130,6 @@ class RunSession:
         self._closed = True
         try:
             if exc is not None:
-                from ..assembly.run import failure_text  # imported here: runs stays importable without the builder
-
                 text = failure_text(exc)
                 with deferred_interrupts():
                     try:

@@ -1,0 +1,103 @@
+"""A run's results, from its record or its folder: metrics.json, figures, comparison.md, Table II.
+
+``write_results`` (a scenario's methods) and ``experiment.write_system_results`` (a system file's
+run) write them from MethodRuns; ``rebuild`` reads the MethodRuns back from a run folder and calls
+the same two, at the end of a run and for ``wpl-mbd report``, so a report of a finished run gives
+the same files. For an unfinished one (``run.json`` still ``running``: killed, or crashed) they
+cover the samples and iterations up to the last flush and are marked as such.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..assembly.run import MethodRun
+from ..config.scenario import Scenario
+from ..errors import OutputError
+from ..learning import METHOD_NAMES
+from ..runs import atomic
+from ..runs.manifest import Manifest
+from ..runs.recording import load_method_run
+from ..runs.stream import recover_unflushed
+from . import comparison, figures, outputs
+from .experiment import write_system_results
+from .metrics import method_metrics
+
+
+def write_results(
+    scenario: Scenario, runs: dict[str, MethodRun], out: Path, timeseries: bool = True, status: str | None = None
+) -> dict[str, dict]:
+    """metrics.json, figures, comparison.md (and the time series unless already streamed there), written
+    even when a method failed half-way; ``status`` (run.json's) marks an unfinished run."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = {name: method_metrics(scenario, run) for name, run in runs.items()}
+    outputs.write_metrics(out / "metrics.json", scenario.scenario.name, metrics, status)
+    if timeseries:
+        for run in runs.values():
+            outputs.write_timeseries(out, run)
+    path = scenario.path.geometry()
+    outputs.figure(figures.fig4_paths, out / "fig4-paths.png", runs, path)
+    paper_three = [m for m in ("adam", "ilc", "proposed") if m in runs]
+    if paper_three:
+        outputs.figure(
+            lambda o: figures.fig5a_force_function(metrics, o, paper_three), out / "fig5a-force-function.png"
+        )
+        if all(len(runs[m].records) >= 3 for m in paper_three):  # Fig. 5b needs a third iteration
+            outputs.figure(
+                lambda o: figures.fig5b_force_iteration3(runs, o, paper_three), out / "fig5b-force-iteration3.png"
+            )
+    if all(m in runs for m in METHOD_NAMES):
+        c = scenario.convergence
+        text = comparison.comparison_markdown(
+            scenario.scenario.name, metrics, c.criterion, c.path_error_tolerance_m, scenario.scenario.iterations
+        )
+        atomic.write_text(out / "comparison.md", outputs.unfinished_banner(status) + text)
+    return metrics
+
+
+def load_runs(folder: str | Path, manifest: Manifest | None = None) -> dict[str, MethodRun]:
+    """The MethodRun of every method recorded in ``folder`` (kind ``signals``: one, named "none")."""
+    manifest = manifest or Manifest.read(folder)
+    signals = manifest.data["kind"] == "signals"
+    return {
+        name: load_method_run(folder, None if signals else name, entry)
+        for name, entry in manifest.data["methods"].items()
+        if "timeseries" in entry
+    }
+
+
+def _scenario(config: dict) -> Scenario:
+    return Scenario.model_validate_json(json.dumps(config["scenario"]))
+
+
+def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
+    """Write metrics.json, figures and tables of ``folder`` from its files; the metrics per method.
+
+    ``status`` is the run's (default: run.json's); ``running`` marks the outputs unfinished."""
+    folder = Path(folder)
+    manifest = Manifest.read(folder)
+    status = status or manifest.status
+    for entry in manifest.data["methods"].values():  # rows a dead writer had handed to the OS only
+        if "timeseries" in entry:
+            try:
+                recover_unflushed(folder / entry["timeseries"])
+            except OutputError:  # e.g. the disk is still full: the rows stay where the reader finds them
+                pass
+    runs = load_runs(folder, manifest)
+    for name, run in runs.items():
+        if status == "running" and not manifest.data["methods"][name].get("done") and run.error is None:
+            run.error = "unfinished: the process ended during this method (killed or crashed)"
+    kind, config = manifest.data["kind"], manifest.data["config"]
+    if kind == "scenario":
+        return write_results(_scenario(config), runs, folder, timeseries=False, status=status)
+    if kind == "system":
+        scenario = _scenario(config)
+        ((method, run),) = runs.items()
+        metrics = method_metrics(scenario, run)
+        write_system_results(
+            config["system"]["system"]["name"], run, metrics, scenario.path.geometry(), folder, status, timeseries=False
+        )
+        return {method: metrics}
+    return {}  # signals: the time series is the result
