@@ -67,3 +67,23 @@ def host(tmp_path_factory):
     from fmu_harness import build_host
 
     return build_host(tmp_path_factory.mktemp("host"))
+
+
+def measure_pace() -> float:
+    """Seconds this machine takes, now, to start Python and import the co-simulation stack (in a
+    child process, as the tests' drivers and devices start): the unit of every timing bound in
+    the tests, so a loaded machine gets proportionally more time and no test waits on a fixed
+    wall-clock figure (a bound is a generous multiple: 60 x pace is about a minute when idle)."""
+    import subprocess
+    import sys
+    import time
+
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import wpl_mbd.assembly, wpl_mbd.studies.case_run"], check=True)
+    return time.monotonic() - t0
+
+
+@pytest.fixture
+def pace() -> float:
+    """:func:`measure_pace` when the test starts."""
+    return measure_pace()

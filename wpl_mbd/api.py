@@ -21,7 +21,7 @@ import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,12 +29,11 @@ from .errors import ConfigError
 from .learning import METHOD_NAMES
 
 if TYPE_CHECKING:
-    import pandas  # type: ignore[import-untyped, unused-ignore]
+    import pandas
 
     from .assembly import BuiltSystem, MethodRun
     from .config.scenario import Scenario
     from .config.system_file import SystemFile
-    from .cosim.text_recorder import TextRecorder
 
 __all__ = ["LoadedScenario", "LoadedSystem", "Result", "analyze", "load", "run"]
 
@@ -230,7 +229,7 @@ def _run_scenario(loaded, method, iterations, out, progress, overwrite, max_step
     from .assembly import build_system
     from .assembly import max_steps as step_bound
     from .assembly.budget import check_budget, scenario_budget
-    from .cli import _record_bytes, warn_if_divergent
+    from .assembly.prerun import record_bytes, warn_if_divergent
     from .report.metrics import method_metrics
     from .reproduce import run_methods
 
@@ -255,7 +254,7 @@ def _run_scenario(loaded, method, iterations, out, progress, overwrite, max_step
         config,
         inputs=[loaded.path],
         overwrite=overwrite,
-        estimate_bytes=_record_bytes(step_bound(scenario), columns),
+        estimate_bytes=record_bytes(step_bound(scenario), columns),
     ) as session:
         (mrun,) = run_methods(scenario, (method,), progress=progress, session=session).values()
         metrics = session.close(mrun.error)
@@ -264,10 +263,11 @@ def _run_scenario(loaded, method, iterations, out, progress, overwrite, max_step
 
 def _run_system(loaded, method, iterations, out, progress, overwrite, max_steps, command) -> Result:
     from .assembly.budget import built_budget, check_budget
-    from .cli import _record_bytes, _system_config, _write_text_signals, warn_if_divergent
+    from .assembly.prerun import record_bytes, system_config, warn_if_divergent
     from .config.system_file import load_system_file
     from .progress import Progress
     from .report.metrics import method_metrics
+    from .report.results import write_text_signals
 
     built = loaded.build(method, iterations)
     check_budget(built_budget(built), max_steps)
@@ -299,13 +299,13 @@ def _run_system(loaded, method, iterations, out, progress, overwrite, max_steps,
         out,
         command,
         "system" if controller else "signals",
-        _system_config(built),
+        system_config(built),
         inputs=[loaded.path, *([scenario_file] if scenario_file else []), *fmus],
         overwrite=overwrite,
-        estimate_bytes=_record_bytes(rows, columns),
+        estimate_bytes=record_bytes(rows, columns),
     ) as session:
         mrun = run_it(session.recording(built.method if controller else None))
-        _write_text_signals(mrun, out)
+        write_text_signals(mrun, out)
         if controller:
             session.method_done(mrun)
         else:
@@ -319,7 +319,7 @@ def _result(name: str, mrun: MethodRun, metrics: dict | None, out: Path | None, 
 
     rec = mrun.recorder
     array = rec.as_array()
-    text = cast("TextRecorder | None", mrun.text_recorder)
+    text = mrun.text_recorder
     return Result(
         name=name,
         method=mrun.method if controller else None,

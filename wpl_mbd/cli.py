@@ -7,7 +7,9 @@ import sys
 from pathlib import Path
 
 from . import progress as progress_
+from .assembly.prerun import record_bytes, system_config, warn_if_divergent
 from .errors import OutputError, WplError
+from .report.results import write_text_signals
 
 
 def _scenario(args):
@@ -19,26 +21,6 @@ def _scenario(args):
             update={"scenario": scenario.scenario.model_copy(update={"iterations": args.iterations})}
         )
     return scenario
-
-
-def warn_if_divergent(scenario, method: str, stiffness_N_per_m: float | None = None) -> bool:
-    """Print a loud warning before a run whose ILC the analysis shows does not converge."""
-    if method not in ("proposed", "ilc"):
-        return False
-    from .learning.ilc import ilc_contraction
-
-    lam = scenario.ilc.learning_rate_m_per_N if method == "proposed" else scenario.spatial_ilc.learning_rate_m_per_N
-    k = stiffness_N_per_m or scenario.human.stiffness_N_per_m
-    rho = ilc_contraction(lam, k)
-    if rho >= 1.0:
-        bar = "!" * 78
-        print(
-            f"{bar}\nWARNING ({method}): ILC DOES NOT CONVERGE: rho(I - lambda K_h) = {rho:.6g} >= 1 "
-            f"(lambda K_h = {lam * k:.6g}; admissible 0 < lambda < {2 / k:.6g} m/N for K_h = {k:.6g} N/m); "
-            f"the waypoint error grows every iteration (wpl-mbd analyze gives the full analysis)\n{bar}",
-            file=sys.stderr,
-        )
-    return rho >= 1.0
 
 
 def _report(metrics: dict, out: Path) -> int:
@@ -78,11 +60,6 @@ def _run_error(runs: dict) -> str | None:
     return next((e for e in errors if e.startswith("interrupted")), errors[0] if errors else None)
 
 
-def _record_bytes(rows: int, columns: int) -> int:
-    """An upper estimate of a time series' size: rows x columns x 20 bytes, plus 1 MB for figures."""
-    return rows * columns * 20 + 1_000_000
-
-
 def _run_scenario_methods(args, scenario, methods: tuple[str, ...], default_out: str) -> int:
     from .assembly import build_system, max_steps
     from .config.scenario import resolve_scenario
@@ -100,7 +77,7 @@ def _run_scenario_methods(args, scenario, methods: tuple[str, ...], default_out:
         inputs=[resolve_scenario(args.file)],
         overwrite=args.overwrite,
         replace_previous=default,
-        estimate_bytes=len(methods) * _record_bytes(max_steps(scenario), columns),
+        estimate_bytes=len(methods) * record_bytes(max_steps(scenario), columns),
     ) as session:
         runs = run_methods(scenario, methods, progress=args.progress, session=session)
         metrics = session.close(_run_error(runs))
@@ -142,15 +119,6 @@ def cmd_simulate(args) -> int:
     return _run_scenario_methods(args, scenario, (args.method,), f"results/{scenario.scenario.name}-{args.method}")
 
 
-def _system_config(built) -> dict:
-    return {
-        "system": built.spec.model_dump(mode="json", by_alias=True),
-        "scenario": built.scenario.model_dump(mode="json") if built.scenario is not None else None,
-        "method": built.method if built.controller is not None else None,
-        "iterations": built.iterations,
-    }
-
-
 def _simulate_system(args) -> int:
     from .assembly import load_system
     from .assembly.budget import built_budget, check_budget
@@ -174,15 +142,15 @@ def _simulate_system(args) -> int:
         out,
         _command(args),
         kind,
-        _system_config(built),
+        system_config(built),
         inputs=[args.file, *([scenario_file] if scenario_file else []), *fmus],
         overwrite=args.overwrite,
         replace_previous=default,
-        estimate_bytes=_record_bytes(rows, columns),
+        estimate_bytes=record_bytes(rows, columns),
     ) as session:
         if built.controller is None:  # no learning loop: just the signals
             run = built.run(recording=session.recording(None))
-            _write_text_signals(run, out)
+            write_text_signals(run, out)
             session.method_done(run, None)
             session.close(run.error)
             print(f"{run.steps} steps of {built.spec.system.step_s} s; signals written to {out / 'timeseries.csv'}")
@@ -191,25 +159,14 @@ def _simulate_system(args) -> int:
             return 1 if run.error else 0
         human = built.spec.components.get("human")
         k = human.parameters.get("stiffness_N_per_m") if human is not None else None
-        if built.method is not None:
+        if built.method is not None and built.scenario is not None:
             warn_if_divergent(built.scenario, built.method, float(k) if isinstance(k, (int, float)) else None)
         with args.progress.iterations(built.iterations, name) as bar:
             run = built.run(progress=bar.run(built.method, built.iterations), recording=session.recording(built.method))
-        _write_text_signals(run, out)
+        write_text_signals(run, out)
         session.method_done(run)
         metrics = session.close(run.error)
     return _report(metrics, out)
-
-
-def _write_text_signals(run, out: Path) -> None:
-    """String outputs (FMI String ports) beside the numeric time series: ``timeseries-text.csv``."""
-    text = run.text_recorder
-    if text is None or not len(text):
-        return
-    from .runs.atomic import replacing
-
-    with replacing(Path(out) / "timeseries-text.csv") as tmp:
-        text.write_csv(tmp)
 
 
 def cmd_report(args) -> int:

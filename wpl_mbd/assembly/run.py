@@ -12,6 +12,7 @@ from ..components.controller import ControllerBlock, IterationRecord
 from ..config.scenario import Scenario
 from ..cosim import Master, System
 from ..cosim.recorder import Recorder
+from ..cosim.text_recorder import TextRecorder
 from ..errors import ConfigError
 from ..progress import RunHook
 
@@ -27,7 +28,7 @@ class MethodRun:
     error: str | None = None
     force_columns: tuple[str, ...] = ()  # recorded signals feeding the controller's force inputs
     position_columns: tuple[str, ...] = ("robot.pos_x_m", "robot.pos_y_m", "robot.pos_z_m")
-    text_recorder: object | None = None  # cosim.TextRecorder of String outputs, when the system has any
+    text_recorder: TextRecorder | None = None  # cosim.TextRecorder of String outputs, when the system has any
 
 
 def sources_of(system: System, inputs: list[str], missing: str | None = None) -> tuple[str, ...]:

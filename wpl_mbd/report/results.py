@@ -101,3 +101,12 @@ def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
         )
         return {method: metrics}
     return {}  # signals: the time series is the result
+
+
+def write_text_signals(run: MethodRun, out: Path) -> None:
+    """String outputs (FMI String ports) beside the numeric time series: ``timeseries-text.csv``."""
+    text = run.text_recorder
+    if text is None or not len(text):
+        return
+    with atomic.replacing(Path(out) / "timeseries-text.csv") as tmp:
+        text.write_csv(tmp)
