@@ -12,10 +12,11 @@ from wpl_mbd.fmu_build import compile_shared_library, fmi_include_dir
 
 @pytest.fixture(scope="session", autouse=True)
 def private_fmu_cache(tmp_path_factory):
-    """The extraction cache of FMUs (WPL_MBD_FMU_CACHE) inside pytest's temporary folder, also for
-    the subprocesses tests start, instead of the shared one in the system's temporary folder."""
+    """The FMU extraction cache (WPL_MBD_FMU_CACHE) of the session inside pytest's temporary folder,
+    also for the subprocesses tests start, instead of the user's ``~/.cache/wpl-mbd/fmu``. Not
+    created here: the cache creates it (mode 0700) and checks it as any root."""
     previous = os.environ.get("WPL_MBD_FMU_CACHE")
-    os.environ["WPL_MBD_FMU_CACHE"] = str(tmp_path_factory.mktemp("fmu-cache"))
+    os.environ["WPL_MBD_FMU_CACHE"] = str(tmp_path_factory.mktemp("fmu-cache") / "cache")
     yield Path(os.environ["WPL_MBD_FMU_CACHE"])
     if previous is None:
         os.environ.pop("WPL_MBD_FMU_CACHE", None)
@@ -87,3 +88,14 @@ def measure_pace() -> float:
 def pace() -> float:
     """:func:`measure_pace` when the test starts."""
     return measure_pace()
+
+
+_paces: dict[str, float] = {}
+
+
+def pace_for(module: str) -> float:
+    """:func:`measure_pace`, measured at the first use in test module ``module`` and kept for its
+    other tests (for plain helpers that wait, which take no fixtures)."""
+    if module not in _paces:
+        _paces[module] = measure_pace()
+    return _paces[module]

@@ -296,9 +296,9 @@ def test_extraction_is_cached_by_file_hash(lag_fmu, private_cache, tmp_path):
     copy = tmp_path / "copy.fmu"
     shutil.copy(lag_fmu, copy)
     second = load_fmu(copy)
-    digest = hashlib.sha256(lag_fmu.read_bytes()).hexdigest()[:24]
-    assert second.unzip_dir == first.unzip_dir == private_cache / digest
-    assert [p.name for p in private_cache.iterdir()] == [digest]
+    digest = hashlib.sha256(lag_fmu.read_bytes()).hexdigest()  # the whole SHA-256
+    assert second.unzip_dir == first.unzip_dir == private_cache / digest / "fmu"
+    assert sorted(p.name for p in private_cache.iterdir()) == [".lock", digest]  # the entry and the cache's lock
 
 
 def test_source_only_fmu_is_compiled_on_load(private_cache, tmp_path):

@@ -1,12 +1,17 @@
 """FT 300 driver against the pty simulator: frames built here from the protocol facts
 (docs/hil.md: start bytes 0x20 0x4E, six little-endian int16, CRC-16/MODBUS low byte first),
-with a CRC written here bit by bit from its definition (not the driver's or pymodbus's)."""
+with a CRC written here bit by bit from its definition (not the driver's or pymodbus's).
+
+Waits are bounded by multiples of the machine's measured pace (conftest.measure_pace); a stalled
+stream is quiet once a marker frame sent after the stall has arrived (the pty keeps the order),
+not after a sleep."""
 
 import os
 import struct
 import time
 
 import pytest
+from conftest import pace_for
 
 from wpl_mbd.hil.ft300 import Ft300
 from wpl_mbd.hil.ft300_protocol import FrameParser
@@ -31,13 +36,25 @@ def frame(counts, corrupt=False) -> bytes:
     return body + bytes([crc & 0xFF, crc >> 8])
 
 
-def wait_for(cond, timeout=3.0):
-    end = time.monotonic() + timeout
+def wait_for(cond, paces=6.0):
+    """Poll ``cond`` for up to ``paces`` x the machine's pace (about 3 s when idle)."""
+    end = time.monotonic() + paces * pace_for(__name__)
     while time.monotonic() < end:
         if cond():
             return True
         time.sleep(0.002)
     return False
+
+
+MARKER = (4321, -4321, 1234, 0, 0, 0)  # counts the stream never carries in these tests
+
+
+def stall_and_quiet(sim, drv) -> None:
+    """Stall the stream, then wait until the driver has parsed everything the simulator wrote:
+    a marker frame written after the stall is the last thing on the wire."""
+    sim.stall(30.0)
+    sim.send_raw(frame(MARKER))
+    assert wait_for(lambda: drv.latest() is not None and drv.latest().counts == MARKER)
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +98,7 @@ def test_identification_and_streamed_force(link):
 
 def test_frames_from_protocol_facts_parsed_exactly(link):
     sim, drv = link
-    sim.stall(30.0)
+    stall_and_quiet(sim, drv)
     counts = (12345, -6789, 30000, -1, 32767, -32768)
     before = drv.parser.good_frames
     sim.send_raw(frame(counts))
@@ -93,7 +110,7 @@ def test_frames_from_protocol_facts_parsed_exactly(link):
 
 def test_bad_crc_dropped_and_counted(link):
     sim, drv = link
-    sim.stall(30.0)
+    stall_and_quiet(sim, drv)
     good0, bad0 = drv.parser.good_frames, drv.parser.bad_crc_frames
     sim.send_raw(
         frame((100, 0, 0, 0, 0, 0)) + frame((999, 999, 999, 0, 0, 0), corrupt=True) + frame((200, 0, 0, 0, 0, 0))
@@ -112,7 +129,7 @@ def test_bad_crc_from_stream_counted(link):
 
 def test_resync_after_garbage(link):
     sim, drv = link
-    sim.stall(30.0)
+    stall_and_quiet(sim, drv)
     good0 = drv.parser.good_frames
     garbage = bytes([0x13, 0x20, 0x4E, 0x00, 0x20, 0x20, 0x4E, 0xFF, 0x20])  # start pairs in the garbage
     sim.send_raw(garbage + frame((-250, 50, 75, 1, 2, 3)))
@@ -122,7 +139,7 @@ def test_resync_after_garbage(link):
 
 def test_resync_on_start_pair_inside_data(link):
     sim, drv = link
-    sim.stall(30.0)
+    stall_and_quiet(sim, drv)
     good0, bad0 = drv.parser.good_frames, drv.parser.bad_crc_frames
     inner = frame((0x4E20, 0x4E20, 5, 0, 0, 0))  # Fx = 20000 is the bytes 0x20 0x4E on the wire
     assert inner[2:4] == bytes([0x20, 0x4E])
@@ -158,10 +175,9 @@ def test_stall_detected_within_two_periods(link):
         values = {"sensor": {"frame_age_s": age_s, **{f"measured_force_{a}_N": 0.0 for a in "xyz"}}}
         return any("sensor frame" in v for v in monitor.violations(values, False))
 
-    sim.stall(30.0)
-    time.sleep(0.05)
+    stall_and_quiet(sim, drv)
     last = drv.latest()
-    time.sleep(0.1)
+    time.sleep(0.1)  # a stream that did not stall would bring ~10 frames meanwhile
     assert drv.latest() is last  # nothing arrived during the stall
     limit = 2 * PERIOD_S
     assert not stale(0.99 * limit) and stale(1.01 * limit)
@@ -189,7 +205,7 @@ def test_reconnect_after_unplug(link):
     sim.unplug()
     assert wait_for(lambda: not drv.connected)
     sim.replug()
-    assert wait_for(lambda: drv.reconnects == n + 1 and drv.connected, timeout=5.0)
+    assert wait_for(lambda: drv.reconnects == n + 1 and drv.connected, paces=10.0)
     t_back = time.monotonic()
     sim.set_force((1.0, 2.0, 3.0))
     assert wait_for(lambda: drv.latest().arrival_s > t_back and drv.latest().force_N[2] == pytest.approx(3.0))

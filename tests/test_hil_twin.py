@@ -1,5 +1,8 @@
 """The Sawyer twin over its websocket with roslibpy as the client, and dry runs of the bench
-system hil-sawyer.toml (FT300 simulator on a pty + twin process) against the co-simulation."""
+system hil-sawyer.toml (FT300 simulator on a pty + twin process) against the co-simulation.
+
+Waits are bounded by multiples of the machine's measured pace (conftest.measure_pace) or wait
+on the twin's simulated time, never on a fixed wall-clock figure."""
 
 import json
 import os
@@ -14,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import roslibpy
+from conftest import pace_for
 from roslibpy.ros1.actionlib import ActionClient, Goal
 
 from wpl_mbd.assembly.from_system_file import BuiltSystem
@@ -29,14 +33,25 @@ SYSTEMS = models_dir() / "systems"
 REHEARSAL = models_dir() / "hil-rehearsal.toml"
 K_XY, D_XY = 500.0, 60.0
 START = (0.0, 0.5, 0.0)
-# A loaded machine (CI, or 8 developers on 2 cores) can hold a process off the CPU for 100 ms
-# and more; the dry runs here test learning and the stop path, so their stale limits are
-# relaxed to 0.5 s (the stale checks' own tests: tests/test_hil_ft300.py, test_hil_safety.py).
-RELAXED = {"sensor.stale_after_s": 0.5, "robot.state_limit_s": 0.5}
 
 
-def wait_for(cond, timeout=5.0):
-    end = time.monotonic() + timeout
+def module_pace() -> float:
+    """The machine's pace (s) when this module's first test needed it: every bound here is a multiple."""
+    return pace_for(__name__)
+
+
+def relaxed() -> dict:
+    """A loaded machine (CI, or 8 developers on 2 cores) holds a process off the CPU for 100 ms and
+    more; the dry runs here test learning and the stop path, so their stale limits are relaxed to
+    0.5 s, or twice the measured pace when that is longer (the stale checks' own tests:
+    tests/test_hil_ft300.py, test_hil_safety.py)."""
+    limit = max(0.5, 2.0 * module_pace())
+    return {"sensor.stale_after_s": limit, "robot.state_limit_s": limit}
+
+
+def wait_for(cond, paces=10.0):
+    """Poll ``cond`` for up to ``paces`` x the measured pace (about 5 s per 10 paces when idle)."""
+    end = time.monotonic() + paces * module_pace()
     while time.monotonic() < end:
         if cond():
             return True
@@ -44,11 +59,11 @@ def wait_for(cond, timeout=5.0):
     return False
 
 
-def wait_twin_time(latest, seconds, step_s=0.001, timeout=30.0):
+def wait_twin_time(latest, seconds, step_s=0.001):
     """Wait until the twin has simulated ``seconds`` more (its state messages' ``header.seq`` counts
     its DART steps), not a wall-clock time: a loaded machine slows the twin, not the check."""
     seq0 = latest.msg["header"]["seq"]
-    return wait_for(lambda: latest.msg["header"]["seq"] >= seq0 + round(seconds / step_s), timeout)
+    return wait_for(lambda: latest.msg["header"]["seq"] >= seq0 + round(seconds / step_s), paces=60.0)
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +80,7 @@ def twin():
     tw.start()
     host, port = tw.url[5:].split(":")
     ros = roslibpy.Ros(host=host, port=int(port))
-    ros.run(timeout=10)
+    ros.run(timeout=20 * module_pace())
     yield tw, ros
     ros.close()
     tw.stop()
@@ -107,7 +122,7 @@ def test_twin_publishes_state_and_runs_a_segment(twin):
         target = np.array([0.03, 0.52, 0.0])
         goal = Goal(client, roslibpy.Message(M.motion_goal("start", [target + origin], speed_m_per_s=0.1)))
         goal.send()
-        result = goal.wait(10)
+        result = goal.wait(20 * module_pace())
         assert result["result"] is True and result["last_successful_waypoint"] == 0
         assert wait_twin_time(es, 0.3)  # settle: K = 500 N/m, D = 60 N s/m on ~1 kg (time constant < 0.1 s)
         assert _hand(es, origin) == pytest.approx(target, abs=1e-3)
@@ -131,7 +146,7 @@ def test_twin_publishes_state_and_runs_a_segment(twin):
         goal.send()
         assert wait_twin_time(es, 0.2)
         stop.set()
-        assert wait_for(lambda: goal.is_finished, timeout=3.0)
+        assert wait_for(lambda: goal.is_finished)
         assert goal.status["status"] == M.ABORTED
         assert wait_twin_time(es, 0.3)
         held = _hand(es, origin)
@@ -141,7 +156,7 @@ def test_twin_publishes_state_and_runs_a_segment(twin):
     finally:
         stop.set()
     svc = roslibpy.Service(ros, M.TWIN_LAST_COMMAND, "std_srvs/Trigger")
-    assert svc.call(roslibpy.ServiceRequest(), timeout=5)["kind"] == "motion"
+    assert svc.call(roslibpy.ServiceRequest(), timeout=10 * module_pace())["kind"] == "motion"
 
 
 def test_twin_rejects_other_gains(twin):
@@ -160,9 +175,25 @@ def _cosim_waypoints(iterations=3):
     return [r.summary.next_waypoints for r in run.records]
 
 
+def run_timing(log: dict, step_s: float) -> dict:
+    """The run's timing from its own log, over the points where the controller was learning: the
+    loop's largest lateness (waking after the point was due: ``wall_s - t_s``) and the 99th
+    percentile of the age of the data it read (the older of the sensor frame and the robot state)."""
+    rows, cols = log["samples"], log["columns"]
+    learning = rows[:, 2 + cols.index("controller.learning")] == 1.0
+    late = (rows[:, 1] - rows[:, 0])[learning]
+    ages = np.maximum(rows[:, 2 + cols.index("sensor.frame_age_s")], rows[:, 2 + cols.index("robot.endpoint_age_s")])[
+        learning
+    ]
+    late_max, age_p99 = float(late.max()), float(np.percentile(ages, 99))
+    # the co-simulation reads both one step old; the dry run's are at most one step more when it keeps time
+    kept = late_max < step_s and age_p99 <= 2 * step_s
+    return {"late_max_ms": late_max * 1e3, "age_p99_ms": age_p99 * 1e3, "kept_real_time": kept}
+
+
 def test_dry_run_learns_the_cosimulated_waypoints(tmp_path):
     built = load_bench(
-        SYSTEMS / "hil-sawyer.toml", dry_run=True, iterations=3, scenario=str(REHEARSAL), overrides=RELAXED
+        SYSTEMS / "hil-sawyer.toml", dry_run=True, iterations=3, scenario=str(REHEARSAL), overrides=relaxed()
     )
     summary = run_bench(built, tmp_path, yes=True, dry_run=True, say=lambda *_: None)
     assert summary["error"] is None and summary["iterations"] == 3, summary["error"]
@@ -170,16 +201,23 @@ def test_dry_run_learns_the_cosimulated_waypoints(tmp_path):
     assert log["complete"] and not log["events"]
     dry = [np.array(it["next_waypoints"]) for it in log["iterations"]]
     ref = _cosim_waypoints()
-    # docs/hil.md, "Dry run against the co-simulation": half an Adam step. A learning decision
-    # that differs (an f_tau crossing one sample off) moves a waypoint by ~alpha; below alpha/2
-    # every decision matched and only the step sizes differ (timing changes the forces they see)
-    tolerance = load_scenario(REHEARSAL).adam.alpha_m / 2
+    # docs/hil.md, "Dry run against the co-simulation": half an Adam step while the run kept real
+    # time. A learning decision that differs (an f_tau crossing one sample off) moves a waypoint by
+    # ~alpha; below alpha/2 every decision matched and only the step sizes differ (timing changes
+    # the forces they see). On a loaded machine the loop, the twin or the simulator is held off the
+    # CPU for tens to hundreds of ms (the run's own log says how long): the force at a crossing is
+    # then several samples off and one decision may differ, so the tolerance is alpha.
+    alpha = load_scenario(REHEARSAL).adam.alpha_m
+    timing = run_timing(log, built.spec.system.step_s)
+    tolerance = alpha / 2 if timing["kept_real_time"] else alpha
+    assert len(dry) == len(ref) == 3
     for d, r in zip(dry, ref):
         assert d[:, 0] == pytest.approx(r[:, 0], abs=1e-12)  # only y is learned
-        assert np.max(np.abs(d[:, 1] - r[:, 1])) < tolerance, (d[:, 1], r[:, 1])
+        assert np.max(np.abs(d[:, 1] - r[:, 1])) < tolerance, (d[:, 1], r[:, 1], timing)
     # and both learned the path: y = 0.5 + 0.03 sin(pi x / 0.1) at the waypoints' x
-    desired = 0.5 + 0.03 * np.sin(np.pi * dry[-1][:, 0] / 0.1)
-    assert np.max(np.abs(dry[-1][:, 1] - desired)) < 0.5 * np.max(np.abs(0.5 - desired))
+    for learned in (dry[-1], ref[-1]):
+        desired = 0.5 + 0.03 * np.sin(np.pi * learned[:, 0] / 0.1)
+        assert np.max(np.abs(learned[:, 1] - desired)) < 0.5 * np.max(np.abs(0.5 - desired)), timing
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert len(metrics["methods"]["proposed"]["iterations"]) == 3
 
@@ -197,7 +235,7 @@ def test_violation_latches_and_the_last_command_is_stop(tmp_path, override, expe
         dry_run=True,
         iterations=1,
         scenario=str(REHEARSAL),
-        overrides={**RELAXED, **override},
+        overrides={**relaxed(), **override},
     )
     robot = built.system.components["robot"]
     seen = {}
@@ -206,9 +244,11 @@ def test_violation_latches_and_the_last_command_is_stop(tmp_path, override, expe
     def ask_twin_then_stop():  # after the run: what did the twin receive last? (roslibpy, call_service)
         host, port = robot.twin.url[5:].split(":")
         ros = roslibpy.Ros(host=host, port=int(port))
-        ros.run(timeout=10)
+        ros.run(timeout=20 * module_pace())
         seen.update(
-            roslibpy.Service(ros, M.TWIN_LAST_COMMAND, "std_srvs/Trigger").call(roslibpy.ServiceRequest(), timeout=5)
+            roslibpy.Service(ros, M.TWIN_LAST_COMMAND, "std_srvs/Trigger").call(
+                roslibpy.ServiceRequest(), timeout=10 * module_pace()
+            )
         )
         ros.close()
         stop_twin()
@@ -219,6 +259,15 @@ def test_violation_latches_and_the_last_command_is_stop(tmp_path, override, expe
     assert seen["kind"] == "stop"
     events = read_log(tmp_path / "run.mcap")["events"]
     assert events[0]["kind"] == "safe_stop" and expect in events[0]["reason"]
+
+
+#: A dry run's start (build, simulator and twin processes, pre-flight) and 1.2 s of its loop, in paces.
+SESSION_PACES = 60.0
+
+
+def _recorded(log: Path) -> int:
+    """The samples the run has logged so far (each 10 ms of simulated time)."""
+    return len(read_log(log)["samples"]) if log.exists() else 0
 
 
 def test_killed_run_leaves_a_whole_log(tmp_path):
@@ -236,12 +285,13 @@ def test_killed_run_leaves_a_whole_log(tmp_path):
         str(REHEARSAL),
         "--out",
         str(tmp_path),
-        *sum((["--set", f"{k}={v}"] for k, v in RELAXED.items()), []),
+        *sum((["--set", f"{k}={v}"] for k, v in relaxed().items()), []),
     ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     log = tmp_path / "run.mcap"
-    try:
-        assert wait_for(lambda: log.exists() and len(read_log(log)["samples"]) > 120, timeout=60)
+    try:  # 1.2 s of simulated time recorded (the loop's own progress), within a bound of the machine's pace
+        assert wait_for(lambda: _recorded(log) > 120 or proc.poll() is not None, paces=SESSION_PACES)
+        assert proc.poll() is None, "the run ended before it was killed"
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -290,15 +340,16 @@ def test_ctrl_c_stops_the_robot_first_then_saves(tmp_path):
         str(REHEARSAL),
         "--out",
         str(tmp_path),
-        *sum((["--set", f"{k}={v}"] for k, v in RELAXED.items()), []),
+        *sum((["--set", f"{k}={v}"] for k, v in relaxed().items()), []),
     ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     log = tmp_path / "run.mcap"
-    try:
-        assert wait_for(lambda: log.exists() and len(read_log(log)["samples"]) > 120, timeout=60)
+    try:  # 1.2 s of simulated time recorded, within a bound of the machine's pace
+        assert wait_for(lambda: _recorded(log) > 120 or proc.poll() is not None, paces=SESSION_PACES)
+        assert proc.poll() is None, "the run ended before it was interrupted"
     finally:
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=SESSION_PACES * module_pace())
     assert proc.returncode == 1 and "interrupted (KeyboardInterrupt): robots stopped" in err
     data = read_log(log)
     assert data["complete"]  # closed properly after the stop

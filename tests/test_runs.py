@@ -191,37 +191,35 @@ def test_report_of_a_system_run_rewrites_nothing_it_recorded(tmp_path):
             assert (out / name).read_bytes() == data, name
 
 
-def test_a_reused_folder_is_refused_unless_overwrite_which_clears_stale_files(tmp_path, capsys):
+def test_a_reused_folder_is_refused_unless_overwrite_which_removes_the_files_its_run_json_lists(tmp_path, capsys):
     scenario = str(models_dir() / "paper-sim.toml")
     out = tmp_path / "out"
-    args = ["simulate", scenario, "--method", "adam", "--out", str(out), "--iterations", "2", "--no-progress"]
-    assert main(args) == 0
-    (out / "timeseries-ilc.csv").write_text("stale\n")  # another run's leftovers
-    assert main(args) == 2
+    args = ["simulate", scenario, "--method", "adam", "--out", str(out), "--no-progress"]
+    assert main([*args, "--iterations", "3"]) == 0
+    written = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert "fig5b-force-iteration3.png" in written  # drawn from a third iteration on
+    assert set(json.loads((out / "run.json").read_text())["files"]) == written  # every file it wrote, no other
+    assert main([*args, "--iterations", "1"]) == 2
     err = capsys.readouterr().err
     assert "holds another run's files" in err and "--overwrite" in err and "status finished" in err
-    assert (out / "timeseries-ilc.csv").exists()
-    assert main([*args, "--overwrite"]) == 0
-    assert not (out / "timeseries-ilc.csv").exists()
+    assert {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} == written
+    assert main([*args, "--iterations", "1", "--overwrite"]) == 0
+    assert "cleared" in capsys.readouterr().err
+    assert not (out / "fig5b-force-iteration3.png").exists()  # the first run's, listed in its run.json
     assert json.loads((out / "metrics.json").read_text())["methods"].keys() == {"adam"}
-    assert set(json.loads((out / "run.json").read_text())["outputs"]) == {p.name for p in out.iterdir()}
-    # files that are not a run's are never deleted
-    foreign = tmp_path / "mine"
-    foreign.mkdir()
-    (foreign / "notes.txt").write_text("keep me")
-    assert main(["simulate", scenario, "--method", "adam", "--out", str(foreign), "--overwrite", "--no-progress"]) == 2
-    assert "not a wpl-mbd run's (notes.txt)" in capsys.readouterr().err
-    assert (foreign / "notes.txt").read_text() == "keep me"
+    manifest = json.loads((out / "run.json").read_text())
+    assert set(manifest["outputs"]) == {p.name for p in out.iterdir()}
+    assert set(manifest["files"]) == {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
 
 
 def test_the_default_folder_is_replaced_by_a_rerun(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    args = ["simulate", str(models_dir() / "paper-sim.toml"), "--method", "ilc", "--iterations", "1", "--no-progress"]
-    assert main(args) == 0
+    args = ["simulate", str(models_dir() / "paper-sim.toml"), "--method", "ilc", "--no-progress"]
+    assert main([*args, "--iterations", "3"]) == 0
     default = tmp_path / "results" / "paper-sim-ilc"
     first = json.loads((default / "run.json").read_text())["started_utc"]
-    (default / "fig5b-force-iteration3.png").write_bytes(b"stale")
-    assert main(args) == 0
+    assert (default / "fig5b-force-iteration3.png").is_file()
+    assert main([*args, "--iterations", "1"]) == 0
     assert "cleared" in capsys.readouterr().err
     assert not (default / "fig5b-force-iteration3.png").exists()  # one iteration: no Fig. 5b
     assert json.loads((default / "run.json").read_text())["started_utc"] >= first

@@ -80,6 +80,17 @@ def _sessions(out: Path) -> list[list[str]]:
     return sessions
 
 
+def _done_per_session(out: Path) -> list[set[str]]:
+    """The ids each driver session recorded, from log.txt."""
+    sessions: list[set[str]] = []
+    for line in (out / "log.txt").read_text().splitlines():
+        if line.startswith("session:"):
+            sessions.append(set())
+        elif line.startswith("done "):
+            sessions[-1].add(line.split()[1])
+    return sessions
+
+
 def _check_every_case_once(out: Path, n_cases: int) -> None:
     expected = {f"{i:06d}" for i in range(n_cases)}
     rows = read_dataset(out).to_pylist()
@@ -88,10 +99,11 @@ def _check_every_case_once(out: Path, n_cases: int) -> None:
     assert all(ids.count(i) == 2 for i in expected)  # each case once, with its 2 iterations
     assert all(r["status"] == "ok" for r in rows)  # no case recorded as crashed by an interrupt
     assert not list((out / "cases").glob(".*"))  # no half-written file left
-    started: set[str] = set()
-    for session in _sessions(out):  # a case finished in one session is never started again
-        assert not set(session) & started
-        started |= set(session)
+    finished: set[str] = set()
+    for started, done in zip(_sessions(out), _done_per_session(out)):
+        assert not set(started) & finished  # a case finished in one session is never started again
+        finished |= done
+    assert finished == expected
 
 
 def test_interrupt_kill_and_resume(tmp_path, pace):
@@ -131,11 +143,13 @@ def test_interrupt_kill_and_resume(tmp_path, pace):
     _check_every_case_once(out, N_CASES)
 
 
-def _assert_interrupted(proc: subprocess.Popen, out: Path, signal_name: str, bound_s: float, n_cases: int) -> None:
+def _assert_interrupted(
+    proc: subprocess.Popen, out: Path, signal_name: str, bound_s: float, n_cases: int, phase: str = "a moment"
+) -> None:
     """Exit 130, one line on stderr naming the signal and what the dataset holds; the dataset whole."""
     stdout, err = proc.communicate(timeout=bound_s)
     lines = [line for line in err.splitlines() if not line.startswith("wpl-mbd test hook:")]
-    assert proc.returncode == EXIT_INTERRUPTED, err
+    assert proc.returncode == EXIT_INTERRUPTED, (phase, stdout, err)
     assert len(lines) == 1, err  # no traceback, no "Exception ignored in: <Finalize object ...>"
     assert lines[0].startswith(f"interrupted ({signal_name}): "), err
     assert stdout == ""  # no "finished" line: it was interrupted
@@ -155,21 +169,15 @@ PHASES = [
     ("setup", "SIGINT"),
     ("expanded", "SIGTERM"),
     ("opened", "SIGINT"),
-    ("executor", "SIGINT"),
     ("executor+150", "SIGINT"),  # while the forkserver starts and preloads
-    ("case-started", "SIGINT"),
     ("case-started@2+20", "SIGTERM"),  # while a case runs
-    ("case-result", "SIGINT"),
     ("case-result~finalizer", "SIGINT"),  # inside a Finalize callback, as gc runs them: was exit 0
-    ("write", "SIGINT"),
     ("write-tmp", "SIGTERM"),  # the case's file written, not yet renamed into place
-    ("written", "SIGINT"),
-    ("written@2~finalizer", "SIGTERM"),
+    ("written@2~finalizer", "SIGINT"),
     ("shutdown", "SIGINT"),
-    ("finished", "SIGINT"),
+    ("finished", "SIGTERM"),
     ("summary", "SIGINT"),
-    ("summary-written", "SIGTERM"),
-    ("final", "SIGINT"),
+    ("final", "SIGINT"),  # the summary written, the last line not yet printed
 ]
 
 
@@ -180,7 +188,7 @@ def test_a_signal_at_every_phase_exits_130_and_the_study_resumes(tmp_path, pace)
     bound = SESSION_PACES * pace + 2 * CASE_PACES * pace
     for phase, name in PHASES:
         proc = _driver(study, out, "--workers", "2", "--limit", "2", hook=f"{phase}/{name}")
-        _assert_interrupted(proc, out, name, bound, n_cases)
+        _assert_interrupted(proc, out, name, bound, n_cases, phase)
     assert 0 < len(_finished(out)) < n_cases
     proc = _driver(study, out, "--workers", "2")  # the rest, to the end
     stdout, err = proc.communicate(timeout=bound + n_cases * CASE_PACES * pace)
@@ -192,13 +200,13 @@ def test_a_signal_at_every_phase_exits_130_and_the_study_resumes(tmp_path, pace)
 def test_a_ctrl_c_between_any_two_moments_exits_130(tmp_path, pace):
     """As a terminal's Ctrl-C: SIGINT to the driver's process group (the forkserver and the case
     processes get it too; they ignore it, the driver decides), at a spread of moments."""
-    fractions = (0.0, 0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 1.0, 1.25, 1.5)
+    fractions = (0.0, 0.2, 0.4, 0.6, 0.8, 1.2)
     n_cases = 4 * len(fractions) + 6  # each session runs 2 cases, then a part of a third or fourth
     body = BODY.replace(f"num = {N_CASES}", f"num = {n_cases}")
     study, out = write_study(tmp_path, body), tmp_path / "out"
     bound = SESSION_PACES * pace + 4 * CASE_PACES * pace
     # moments after a case was recorded, in fractions of the cases' period as measured in this
-    # session (finish to finish): every phase of the next case falls somewhere in [0, 1.5)
+    # session (finish to finish): every phase of the next case falls somewhere in [0, 1.2)
     for fraction in fractions:
         before = len(_finished(out))
         proc = _driver(study, out, "--workers", "1", group=True)

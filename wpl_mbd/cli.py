@@ -202,18 +202,27 @@ def cmd_report(args) -> int:
 def cmd_check(args) -> int:
     from .assembly import load_system
     from .assembly.budget import built_budget, check_budget, scenario_budget
+    from .components.fmu_check import fmu_summary, without_native
     from .config.scenario import load_scenario, resolve_scenario, scenario_or_system
 
+    if args.file.lower().endswith(".fmu"):  # an FMU file on its own
+        print(fmu_summary(args.file, native=not args.no_native))
+        return 0
     path = resolve_scenario(args.file)
     if scenario_or_system(args.file) == "scenario":
         scenario = load_scenario(args.file)
         budget = check_budget(scenario_budget(scenario, str(path)), args.max_steps)
         print(f"{path}: valid scenario file '{scenario.scenario.name}'; a run of one method: {budget.figures()}")
         return 0
-    built = load_system(path)
+    if args.no_native:
+        with without_native():  # static FMU checks only: no FMU library loaded, none initialised
+            built = load_system(path)
+    else:
+        built = load_system(path)
     budget = check_budget(built_budget(built), args.max_steps)
+    how = "static FMU checks, no FMU code run (--no-native)" if args.no_native else "built without running"
     print(
-        f"{path}: valid system file '{built.spec.system.name}', built without running ({len(built.system.components)} "
+        f"{path}: valid system file '{built.spec.system.name}', {how} ({len(built.system.components)} "
         f"components, {len(built.system.connections)} connections); {budget.figures()}"
     )
     return 0
@@ -261,18 +270,30 @@ def cmd_new_model(args) -> int:
 
 def cmd_export_ssp(args) -> int:
     from .assembly import load_system
+    from .components.fmu_check import without_native
     from .cosim.ssp import export_ssp
-    from .runs.folder import check_writable_file
+    from .runs.folder import RunFile
 
-    if args.out:  # before any work
-        check_writable_file(Path(args.out), "--out")
-    built = load_system(args.system)
-    out = Path(args.out or f"results/{built.spec.system.name}.ssp")
-    check_writable_file(out, "--out")
+    def claim(out: Path, default: bool) -> RunFile:  # checks, lock, an existing file replaced only if ours
+        return RunFile.claim(
+            out, _command(args), _not_our_ssp, "SSP file", overwrite=args.overwrite, replace_previous=default
+        )
+
+    held = claim(Path(args.out), False) if args.out else None  # before any work
     try:
-        path = export_ssp(built, out)
-    except OSError as exc:
-        raise OutputError(f"--out {out}: cannot write the SSP file: {exc.strerror or exc}") from exc
+        with without_native():  # the SSP needs the model descriptions only: no FMU's code runs
+            built = load_system(args.system)
+        out = Path(args.out or f"results/{built.spec.system.name}.ssp")
+        held = held or claim(out, True)
+        fmus = [c.info.path for c in built.system.components.values() if hasattr(c, "info")]
+        held.check_room(sum(Path(f).stat().st_size for f in fmus) + 100_000)
+        try:
+            path = export_ssp(built, out)
+        except OSError as exc:
+            raise OutputError(f"--out {out}: cannot write the SSP file: {exc.strerror or exc}") from exc
+    finally:
+        if held is not None:
+            held.release()
     print(
         f"SSP 1.0 written to {path}; run it with fmpy: "
         "simulate_ssp(path, parameter_set=ssp_parameter_set(path), **ssp_experiment(path)) "
@@ -281,10 +302,43 @@ def cmd_export_ssp(args) -> int:
     return 0
 
 
-def _analysis_out(args, scenario) -> Path:
-    from .config.scenario import models_dir
+def _not_our_ssp(path: Path) -> str | None:
+    """None for an SSP file written by wpl-mbd (its SystemStructure.ssd's generationTool), else why not."""
+    import zipfile
 
-    return Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / scenario.scenario.name
+    try:
+        with zipfile.ZipFile(path) as zf:
+            head = zf.read("SystemStructure.ssd")[:4096]
+    except KeyError:
+        return "a zip file without SystemStructure.ssd"
+    except (OSError, zipfile.BadZipFile):
+        return "not an SSP (zip) file"
+    return None if b'generationTool="wpl-mbd' in head else "an SSP file another tool wrote"
+
+
+#: An upper estimate of what analyze or crosscheck writes (JSON, Markdown, a dozen figures).
+REPORT_BYTES = 20_000_000
+
+
+def _report_folder(args, name: str, kind: str, file: Path):
+    """``(out, claim)`` of analyze / crosscheck: ``--out`` or ``analysis/reports/<name>/`` (replaced by a re-run
+    of the same command), claimed as a run folder (checks, lock, run.json listing every file written)."""
+    from .config.scenario import models_dir
+    from .runs.folder import claimed_run
+
+    out, default = _out(args, str(models_dir().parent / "analysis" / "reports" / name))
+    config = {"file": str(Path(file).resolve())}
+    claim = claimed_run(
+        out,
+        _command(args),
+        kind,
+        config,
+        inputs=[file],
+        overwrite=args.overwrite,
+        replace_previous=default,
+        estimate_bytes=REPORT_BYTES,
+    )
+    return out, claim
 
 
 def cmd_analyze(args) -> int:
@@ -294,20 +348,25 @@ def cmd_analyze(args) -> int:
     system = is_system_file(args.file)
     stage = args.progress.stages(len(STAGES) + system, "analyze")
     if system:
-        from .analysis.from_system_file import system_analysis_params
-        from .config.scenario import models_dir
+        from .config.system_file import load_system_file
 
-        stage("reading the system's components (DART task-space mass along the path)")
-        params, _, extra = system_analysis_params(args.file)
-        name = extra["built"].spec.system.name
-        out = Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / f"{name}-system"
+        out, claim = _report_folder(args, f"{load_system_file(args.file)[0].system.name}-system", "analysis", args.file)
     else:
-        from .analysis.from_scenario import analysis_params
+        from .config.scenario import resolve_scenario
 
         scenario = _scenario(args)
-        out = _analysis_out(args, scenario)
-        params = analysis_params(scenario)
-    result = analyze(params, out, stage=stage)
+        out, claim = _report_folder(args, scenario.scenario.name, "analysis", resolve_scenario(args.file))
+    with claim as folder, folder.staging() as staged:  # each file listed in run.json, moved into place
+        if system:
+            from .analysis.from_system_file import system_analysis_params
+
+            stage("reading the system's components (DART task-space mass along the path)")
+            params = system_analysis_params(args.file)[0]
+        else:
+            from .analysis.from_scenario import analysis_params
+
+            params = analysis_params(scenario)
+        result = analyze(params, staged, stage=stage)
     converges, _, message = check_convergence(params.lambda_, params.K_h)
     bar = "!" * 78
     for w in result["warnings"]:
@@ -375,24 +434,25 @@ def cmd_crosscheck(args) -> int:
     if is_system_file(args.file):
         from .analysis.crosscheck_system import STAGES as SYSTEM_STAGES
         from .analysis.crosscheck_system import crosscheck_system, write_crosscheck_system
-        from .config.scenario import models_dir
         from .config.system_file import load_system_file
 
         spec, _ = load_system_file(args.file)
-        out = (
-            Path(args.out) if args.out else models_dir().parent / "analysis" / "reports" / f"{spec.system.name}-system"
+        out, claim = _report_folder(args, f"{spec.system.name}-system-crosscheck", "crosscheck", args.file)
+        with claim as folder, folder.staging() as staged:  # each file listed in run.json, moved into place
+            result = crosscheck_system(args.file, stage=args.progress.stages(len(SYSTEM_STAGES), "crosscheck"))
+            name = write_crosscheck_system(result, staged).name
+    else:
+        from .config.scenario import resolve_scenario
+
+        scenario = _scenario(args)
+        out, claim = _report_folder(
+            args, f"{scenario.scenario.name}-crosscheck", "crosscheck", resolve_scenario(args.file)
         )
-        result = crosscheck_system(args.file, stage=args.progress.stages(len(SYSTEM_STAGES), "crosscheck"))
-        path = write_crosscheck_system(result, out)
-        print(path.read_text())
-        print(f"written to {path}")
-        return 0
-    scenario = _scenario(args)
-    out = _analysis_out(args, scenario)
-    result = crosscheck(scenario, stage=args.progress.stages(len(STAGES), "crosscheck"))
-    path = write_crosscheck(scenario.scenario.name, result, out)
-    print(path.read_text())
-    print(f"written to {path}")
+        with claim as folder, folder.staging() as staged:
+            result = crosscheck(scenario, stage=args.progress.stages(len(STAGES), "crosscheck"))
+            name = write_crosscheck(scenario.scenario.name, result, staged).name
+    print((out / name).read_text())
+    print(f"written to {out / name}")
     return 0
 
 
@@ -417,7 +477,8 @@ def _simulate_users(args) -> int:
         )
         return study, Path(args.out or f"results/{study.name}")
 
-    return sweep_command(setup, progress=args.progress)  # a Ctrl-C or SIGTERM at any moment: exit 130
+    # a Ctrl-C or SIGTERM at any moment: exit 130
+    return sweep_command(setup, progress=args.progress, overwrite=args.overwrite, command=_command(args))
 
 
 def cmd_sweep(args) -> int:
@@ -435,13 +496,52 @@ def cmd_sweep(args) -> int:
         if args.summarize:
             from .studies.summary import write_summary
 
-            print(f"summary written to {write_summary(study, out)}")
+            with _study_folder_lock(out, _command(args)):  # refused while a sweep runs there
+                print(f"summary written to {write_summary(study, out)}")
             return None
         check_budgets(study, args.max_steps)  # every case's length, before any case runs
         return study, out
 
     # a Ctrl-C or SIGTERM at any moment: exit 130 (docs/studies.md)
-    return sweep_command(setup, args.workers, args.scheduler, args.limit, args.progress, args.retry_failed)
+    return sweep_command(
+        setup,
+        args.workers,
+        args.scheduler,
+        args.limit,
+        args.progress,
+        args.retry_failed,
+        overwrite=args.overwrite,
+        command=_command(args),
+    )
+
+
+def _study_folder_lock(out: Path, command: list[str]):
+    """``sweep --summarize``: a study's folder locked while its summary is written (its files listed in its
+    run.json); a folder of another command's run is refused; one from before run.json: not locked."""
+    from contextlib import nullcontext
+
+    from .runs import RunFolder
+
+    if not (out / "run.json").is_file():
+        return nullcontext()
+    folder = RunFolder.lock_existing(out, command)
+    if folder.manifest.data["kind"] != "study":
+        kind = folder.manifest.data["kind"]
+        folder.release()
+        raise OutputError(
+            f"{out}: holds a run of kind {kind!r} (`{' '.join(folder.manifest.data['command'])}`), not a study"
+        )
+    return folder
+
+
+def _overwrite_option(p, text: str | None = None) -> None:
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=text
+        or "clear --out first when it holds another run's files: those its run.json lists (the default "
+        "folder is replaced by a re-run of the same command anyway); a folder with any other file is refused",
+    )
 
 
 def _max_steps_option(p) -> None:
@@ -501,11 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default results/<scenario>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     progress_.add_option(p)
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="clear --out first when it holds another run's files (the default folder is replaced anyway)",
-    )
+    _overwrite_option(p)
     _max_steps_option(p)
     p.set_defaults(func=cmd_reproduce)
 
@@ -537,11 +633,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default results/<scenario>-<method>/)")
     p.add_argument("--iterations", type=int, help="override scenario.iterations (>= 1)")
     progress_.add_option(p)
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="clear --out first when it holds another run's files (the default folder is replaced anyway)",
-    )
+    _overwrite_option(p)
     _max_steps_option(p)
     p.add_argument(
         "--base-rate",
@@ -565,11 +657,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "check",
         help="validate a scenario or system file, print its step budget",
-        description="Validate FILE (a scenario file, or a system file with its scenario, whose "
-        "components are built but not run) and print the expected steps and record "
-        "size; exit status 2 with a one-line error naming the file and key otherwise.",
+        description="Validate FILE (a scenario file, a system file with its scenario, whose "
+        "components are built but not run, or an .fmu file) and print the expected steps and record "
+        "size; exit status 2 with a one-line error naming the file and key otherwise. An FMU's "
+        "binary is loaded (in a child process) and initialised once with the file's parameters: "
+        "that runs its code; --no-native checks it statically only (docs/components.md).",
     )
-    p.add_argument("file", metavar="FILE", help="scenario file, scenario name or system file")
+    p.add_argument("file", metavar="FILE", help="scenario file, scenario name, system file or .fmu file")
+    p.add_argument(
+        "--no-native",
+        action="store_true",
+        help="load no FMU library: the zip, modelDescription.xml (FMI 2.0 schema), co-simulation, the "
+        "platform binary present or sources listed, parameters against declared ranges",
+    )
     _max_steps_option(p)
     progress_.add_option(p)
     p.set_defaults(func=cmd_check)
@@ -611,12 +711,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="write an FMU-only system file as SSP 1.0",
         description="Write a system whose components are all FMUs as an SSP 1.0 file "
         "(SystemStructure.ssd + resources/*.fmu) that other FMI/SSP tools and "
-        "fmpy.ssp.simulate_ssp can run.",
+        "fmpy.ssp.simulate_ssp can run. Reads the FMUs' model descriptions only: no FMU code runs.",
     )
     p.add_argument(
         "system", metavar="SYSTEM_FILE", help="system file of FMUs only, e.g. models/systems/human-sensor-fmu.toml"
     )
     p.add_argument("--out", help="output .ssp file (default results/<system>.ssp)")
+    _overwrite_option(p, "replace --out when it holds an SSP file of an earlier export-ssp")
     progress_.add_option(p)
     p.set_defaults(func=cmd_export_ssp)
 
@@ -635,7 +736,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="scenario file (models/paper-experiment.toml), scenario name or system file "
         "(models/systems/paper-experiment.toml: values read from its components)",
     )
-    p.add_argument("--out", help="output folder (default analysis/reports/<scenario or system>/)")
+    p.add_argument("--out", help="output folder (default analysis/reports/<scenario>/ or <system>-system/)")
+    _overwrite_option(p)
     progress_.add_option(p)
     p.set_defaults(func=cmd_analyze)
 
@@ -652,7 +754,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="scenario file, scenario name (paper-sim) or system file (models/systems/paper-experiment.toml)",
     )
-    p.add_argument("--out", help="output folder (default analysis/reports/<scenario>/)")
+    p.add_argument(
+        "--out", help="output folder (default analysis/reports/<scenario>-crosscheck/ or <system>-system-crosscheck/)"
+    )
+    _overwrite_option(p)
     progress_.add_option(p)
     p.set_defaults(func=cmd_crosscheck)
 
@@ -679,6 +784,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, metavar="N", help="run at most N of the missing cases (in study order)")
     p.add_argument("--retry-failed", action="store_true", help="run the cases recorded as failed again")
     p.add_argument("--summarize", action="store_true", help="only write the summary of what --out holds")
+    _overwrite_option(
+        p,
+        "start over: clear --out first when it holds another study's (or another command's) files, those its "
+        "run.json lists; without it the same study resumes and anything else is refused",
+    )
     progress_.add_option(p)
     _max_steps_option(p)
     p.set_defaults(func=cmd_sweep)

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
 from ..components.controller import ControllerBlock
+from ..components.fmu_check import native_allowed
 from ..components.fmu_isolated import isolated
 from ..config.scenario import Scenario, load_scenario
 from ..config.system_file import SystemFile, load_system_file
@@ -82,7 +83,8 @@ class BuiltSystem:
                 except ConfigError as exc:
                     raise ConfigError(str(file), f"components.{name}.start.{exc.key}", exc.value, exc.allowed) from None
         for comp, (name, cfg) in zip(components, spec.components.items()):
-            if hasattr(comp, "check_initialization") and not cfg.isolate:  # isolated: checked in its child
+            # isolated: checked in its child; without_native (check --no-native, export-ssp): no FMU code runs
+            if hasattr(comp, "check_initialization") and not cfg.isolate and native_allowed():
                 try:
                     comp.check_initialization()
                 except ComponentError as exc:

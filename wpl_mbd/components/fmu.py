@@ -3,8 +3,11 @@
 The model description gives the ports (inputs, outputs, parameters with their FMI type, units
 and start values) and the feedthrough (``<ModelStructure><Outputs>``: an output without a
 ``dependencies`` attribute depends on every input; ``dependencies=""`` on none). Each FMU file
-is extracted once into a cache keyed by its SHA-256 (``$WPL_MBD_FMU_CACHE`` or
-``<tmp>/wpl_mbd_fmu_cache``); a source-only FMU is compiled there with ``fmu_build``.
+is extracted into the user's private cache (:mod:`~wpl_mbd.components.fmu_cache`:
+``$WPL_MBD_FMU_CACHE``, else ``$XDG_CACHE_HOME/wpl-mbd/fmu`` or ``~/.cache/wpl-mbd/fmu``,
+mode 0700), one entry per SHA-256 of the file, verified against the file's members on every
+load before its library is loaded; a source-only FMU is compiled with ``fmu_build`` into the
+fresh extraction, before it is verified (its binary's hash is recorded in the manifest).
 
 Values set before initialisation: parameters (``parameters``) and start values of the other
 variables FMI 2.0 lets a master set then (``start``: inputs, and variables with
@@ -30,19 +33,17 @@ from __future__ import annotations
 import collections
 import ctypes
 import dataclasses
-import hashlib
+import io
 import logging
 import math
 import numbers
 import os
-import shutil
-import tempfile
-import zipfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn, cast
 
+from wpl_mbd.components import fmu_cache
 from wpl_mbd.components.array_exchange import ArrayExchange
 from wpl_mbd.components.fmu_check import check_fmu_file
 from wpl_mbd.components.protocol import Component, ComponentDescription, Port
@@ -155,11 +156,6 @@ def _to_buffer(group: str, value):
     return int(value or 0)
 
 
-def cache_root() -> Path:
-    """Directory of extracted FMUs, one sub-folder per file hash."""
-    return Path(os.environ.get("WPL_MBD_FMU_CACHE") or Path(tempfile.gettempdir()) / "wpl_mbd_fmu_cache")
-
-
 def _start(v):
     if v.start is None:
         return None
@@ -204,43 +200,27 @@ def _variable(v) -> FmuVariable:
     )
 
 
-def _extract(path: Path, digest: str) -> Path:
-    """Extract ``path`` into the cache once (atomic rename; concurrent processes are safe)."""
-    root = cache_root()
-    target = root / digest
-    if (target / "modelDescription.xml").is_file():
-        return target
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{digest}-"))
-    try:
-        with zipfile.ZipFile(path) as zf:
-            zf.extractall(tmp)
-        try:
-            os.rename(tmp, target)
-        except OSError:  # another process extracted it first
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return target
+def _binary_build(archive: fmu_cache.Archive, md, component: str) -> fmu_cache.Build | None:
+    """How the cache compiles the FMU's sources when it ships no binary for this platform (None: it does).
 
-
-def _ensure_binary(info_dir: Path, md, component: str) -> None:
-    """Compile the FMU's sources into the cache when it ships no binary for this platform."""
+    The binary is compiled into the fresh extraction, before the cache verifies it and records its hash."""
     from wpl_mbd import fmu_build
 
     plat, ext = fmu_build.platform_binary()
-    identifier = md.coSimulation.modelIdentifier
-    library = info_dir / "binaries" / plat / f"{identifier}{ext}"
-    if library.is_file():
-        return
+    library = f"binaries/{plat}/{md.coSimulation.modelIdentifier}{ext}"
+    if library in archive.files:
+        return None
     files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles if md.buildConfigurations else []
     if not files:
         raise ComponentError(component, None, f"FMU '{md.modelName}' has no binary for {plat} and no sources")
-    sources = info_dir / "sources"
-    staged = library.with_name(f".{library.name}.{os.getpid()}")
-    fmu_build.compile_shared_library([sources / f for f in files], [fmu_build.fmi_include_dir(), sources], staged)
-    os.replace(staged, library)
+
+    def make(folder: Path) -> None:
+        sources = folder / "sources"
+        fmu_build.compile_shared_library(
+            [sources / f for f in files], [fmu_build.fmi_include_dir(), sources], folder / library
+        )
+
+    return fmu_cache.Build((library,), make)
 
 
 def load_fmu(fmu: str | os.PathLike, component: str = "?") -> FmuInfo:
@@ -256,21 +236,24 @@ def load_fmu(fmu: str | os.PathLike, component: str = "?") -> FmuInfo:
     if key in _infos:
         return _infos[key]
     check_fmu_file(path, component)  # one-line errors for a bad file, before extracting or loading it
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:24]
-    for info in _infos.values():
-        if info.digest == digest:  # the same content under another path: share the parse, keep this path
-            info = _infos[key] = dataclasses.replace(info, path=path)
-            return info
-    unzip_dir = _extract(path, digest)
-    md = read_model_description(str(unzip_dir / "modelDescription.xml"))
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        raise ComponentError(
-            component,
-            None,
-            f"{path} is not an FMI 2.0 co-simulation FMU "
-            f"(fmiVersion {md.fmiVersion}, coSimulation: {md.coSimulation is not None})",
-        )
-    _ensure_binary(unzip_dir, md, component)
+    try:
+        archive = fmu_cache.Archive.read(path)  # read once: the hash, the members and the extraction agree
+        digest = archive.digest
+        for info in _infos.values():
+            if info.digest == digest:  # the same content under another path: share the parse, keep this path
+                info = _infos[key] = dataclasses.replace(info, path=path)
+                return info
+        md = read_model_description(io.BytesIO(archive.data))
+        if md.fmiVersion != "2.0" or md.coSimulation is None:
+            raise ComponentError(
+                component,
+                None,
+                f"{path} is not an FMI 2.0 co-simulation FMU "
+                f"(fmiVersion {md.fmiVersion}, coSimulation: {md.coSimulation is not None})",
+            )
+        unzip_dir = fmu_cache.extracted(archive, _binary_build(archive, md, component))
+    except fmu_cache.CacheError as e:
+        raise ComponentError(component, None, str(e)) from None
     variables = {v.name: _variable(v) for v in md.modelVariables}
     info = FmuInfo(path, digest, unzip_dir, md, variables, _describe(md, variables))
     _infos[key] = info

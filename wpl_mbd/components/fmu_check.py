@@ -7,6 +7,14 @@ either a binary ``binaries/<platform>/<modelIdentifier><ext>`` for this machine 
 files its ``<SourceFiles>`` lists under ``sources/``. The binary is loaded first in a child
 process (with the rest of its platform folder, for libraries it depends on), so a truncated
 or foreign library ends in a message, not a SIGBUS of the run.
+
+Loading a library runs its code (its constructors, as the user): within :func:`without_native`
+(``wpl-mbd check --no-native``, ``export-ssp``) the binary is never loaded and every check is
+static: the zip, the model description (fmpy's schema validation), FMI 2.0 co-simulation, the
+platform binary present (with the shared-library header of this platform and the names of the
+FMI 2.0 functions in it) or its sources listed, and the parameters' start values within their
+declared ranges. What a static check cannot see (a library that crashes or refuses its
+parameters when run) is found only by running it: docs/components.md, "Untrusted FMUs".
 """
 
 from __future__ import annotations
@@ -17,9 +25,12 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path, PurePosixPath
 
-from ..errors import ComponentError, ConfigError
+from ..errors import ComponentError, ConfigError, WplError
 
 #: Functions every FMI 2.0 co-simulation binary exports (fmpy's FMU2Slave binds these).
 REQUIRED_FUNCTIONS = (
@@ -50,6 +61,29 @@ missing = [f for f in sys.argv[2:] if not hasattr(lib, f)]
 if missing:
     print(", ".join(missing)); sys.exit(4)
 """
+
+
+#: False within :func:`without_native`: no FMU library is loaded, in a child or here
+_NATIVE: ContextVar[bool] = ContextVar("wpl_mbd_fmu_native", default=True)
+#: the first bytes of a shared library, per extension (static check: the header, not the code)
+_LIBRARY_MAGIC = {".so": (b"\x7fELF",), ".dylib": (b"\xcf\xfa\xed\xfe", b"\xca\xfe\xba\xbe"), ".dll": (b"MZ",)}
+
+
+@contextmanager
+def without_native() -> Iterator[None]:
+    """Within: FMU files are checked statically only, and systems are built without running any
+    FMU's code (no library loaded in a child, no initialisation probe): what ``wpl-mbd check
+    --no-native`` and ``export-ssp`` use."""
+    token = _NATIVE.set(False)
+    try:
+        yield
+    finally:
+        _NATIVE.reset(token)
+
+
+def native_allowed() -> bool:
+    """Whether FMU code may run here (False within :func:`without_native`)."""
+    return _NATIVE.get()
 
 
 class FmuFileError(ComponentError):
@@ -133,12 +167,13 @@ def _model_description(zf: zipfile.ZipFile, path: Path, component: str) -> ET.El
     return root
 
 
-def _fmpy_reads(path: Path, component: str) -> None:
+def _fmpy_reads(path: Path, component: str):
+    """fmpy's model description of ``path``, validated against the FMI 2.0 schema."""
     from fmpy import read_model_description
     from fmpy.model_description import ValidationError
 
     try:
-        read_model_description(str(path))
+        return read_model_description(str(path))
     except ValidationError as exc:
         problems = list(exc.problems)
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
@@ -193,14 +228,52 @@ def _load_in_child(zf: zipfile.ZipFile, folder: str, library: str, path: Path, c
         raise _fail(component, path, f"has a library {library} whose loading failed (exit {proc.returncode}): {detail}")
 
 
-def check_fmu_file(fmu: str | Path, component: str = "?") -> None:
-    """Raise ComponentError (one line naming the component and the file) unless ``fmu`` can be loaded."""
+def _static_library(zf: zipfile.ZipFile, library: str, ext: str, path: Path, component: str) -> None:
+    """The library's header is this platform's and the FMI 2.0 functions' names are in it (nothing loaded)."""
+    data = zf.read(library)
+    magic = _LIBRARY_MAGIC.get(ext, ())
+    if magic and not data.startswith(magic):
+        raise _fail(
+            component, path, f"has a library {library} that is not a shared library for this platform ({data[:4]!r})"
+        )
+    missing = [f for f in REQUIRED_FUNCTIONS if f.encode() + b"\0" not in data]
+    if missing:
+        raise _fail(component, path, f"has a library {library} without the FMI 2.0 functions {', '.join(missing)}")
+
+
+def _parameter_ranges(md, path: Path, component: str) -> None:
+    """Each parameter's start value within its declared min/max (the FMU's own declaration)."""
+    for v in md.modelVariables:
+        if v.causality != "parameter" or v.start is None or v.type not in ("Real", "Integer"):
+            continue
+        try:
+            start = float(v.start)
+            lo = None if v.min is None else float(v.min)
+            hi = None if v.max is None else float(v.max)
+        except (TypeError, ValueError):
+            continue  # fmpy's validation speaks for values that are not numbers
+        if (lo is not None and start < lo) or (hi is not None and start > hi):
+            raise _fail(
+                component,
+                path,
+                f"declares parameter {v.name} with start {v.start} outside its range [{v.min}, {v.max}]",
+            )
+
+
+def check_fmu_file(fmu: str | Path, component: str = "?", native: bool | None = None) -> str:
+    """Raise ComponentError (one line naming the component and the file) unless ``fmu`` can be loaded.
+
+    ``native`` (default: :func:`native_allowed`): load the binary in a child process, which runs
+    its code; False: static checks only. Returns how the binary was checked (for ``check``)."""
     from wpl_mbd.fmu_build import platform_binary
 
+    if native is None:
+        native = native_allowed()
     path = Path(fmu)
     with _open_zip(path, component) as zf:
         root = _model_description(zf, path, component)
-        _fmpy_reads(path, component)
+        md = _fmpy_reads(path, component)
+        _parameter_ranges(md, path, component)
         cs = root.find("CoSimulation")
         assert cs is not None  # _model_description refuses a file without one
         identifier = cs.get("modelIdentifier")
@@ -210,8 +283,11 @@ def check_fmu_file(fmu: str | Path, component: str = "?") -> None:
         members = _members(zf)
         library = f"binaries/{plat}/{identifier}{ext}"
         if library in members:
+            if not native:
+                _static_library(zf, library, ext, path, component)
+                return f"binary {library} present, not loaded (its header and FMI 2.0 function names checked)"
             _load_in_child(zf, f"binaries/{plat}", library, path, component)
-            return
+            return f"binary {library} loaded in a child process (its code ran there)"
         sources = [name for f in cs.findall("SourceFiles/File") if (name := f.get("name"))]
         if not sources:
             shipped = sorted({m.split("/")[1] for m in members if m.startswith("binaries/") and m.count("/") >= 2})
@@ -228,6 +304,22 @@ def check_fmu_file(fmu: str | Path, component: str = "?") -> None:
                 path,
                 f"has no binary for {plat} and its <SourceFiles> lists files that are not in sources/: {missing}",
             )
+        return f"no binary for {plat}: compiled from its {len(sources)} listed source files when used"
+
+
+def fmu_summary(fmu: str | Path, native: bool | None = None) -> str:
+    """``wpl-mbd check FILE.fmu``: every check of :func:`check_fmu_file`, then one line on the FMU."""
+    path = Path(fmu)
+    try:
+        how = check_fmu_file(path, "check", native)
+    except FmuFileError as exc:  # the file is the subject here, not a component
+        raise WplError(f"FMU {exc.path} {exc.problem}") from None
+    md = _fmpy_reads(path, "check")
+    count = {c: sum(v.causality == c for v in md.modelVariables) for c in ("input", "output", "parameter")}
+    return (
+        f"{path}: valid FMI 2.0 co-simulation FMU '{md.coSimulation.modelIdentifier}' ({count['input']} inputs, "
+        f"{count['output']} outputs, {count['parameter']} parameters); {how}"
+    )
 
 
 def load_fmu_of(file: str, key: str, model: str, path: str | Path):

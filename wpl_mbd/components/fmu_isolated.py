@@ -2,7 +2,9 @@
 
 ``isolate = true`` on an FMU slot of a system file. The parent keeps the FMU's description
 (ports, parameters, checked as for :class:`~wpl_mbd.components.fmu.FmuComponent`); the child
-(``multiprocessing`` spawn, one per FMU) loads the library and makes the FMI calls. Values
+(``multiprocessing`` spawn, one per FMU) loads the library and makes the FMI calls; it loads the
+FMU from the parent's cache root, whose entry it verifies again before loading the library
+(:mod:`~wpl_mbd.components.fmu_cache`). Values
 (Real, Integer, Boolean, String) cross a pipe, pickled: inputs travel with the next request; ``do_step`` is sent
 without waiting (isolated FMUs step in parallel) and its result collected by the next call;
 ``get_outputs`` is one round trip. So a step costs two messages each way. A segfault, abort, ``exit()`` in the FMU, or a call that does not return
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import multiprocessing
+import os
 import pickle
 import signal
 import struct
@@ -27,6 +30,7 @@ from types import EllipsisType
 from typing import NoReturn
 
 from ..errors import ComponentError
+from . import fmu_cache
 from .protocol import Component
 
 START_TIMEOUT_S = 120.0  # starting the child process and loading the FMU
@@ -62,6 +66,7 @@ def _serve(conn, spec: dict, op) -> None:
     """The child: one FmuComponent driven by the parent's messages."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    os.environ["WPL_MBD_FMU_CACHE"] = spec["fmu_cache"]  # the parent's cache, checked again here
     from .fmu import FmuComponent
 
     op.value = ord("L")
@@ -156,6 +161,7 @@ class IsolatedFmu(Component):
             "start": inner.start_values,
             "instance_name": inner.instance_name,
             "logging_on": inner.logging_on,
+            "fmu_cache": str(fmu_cache.root_of(inner.info.unzip_dir)),
         }
         self._inputs_declared = set(self.description.input_names)
         self._out_names = self.description.output_names

@@ -23,6 +23,7 @@ from ..config.system_file import load_system_file
 from ..cosim.recorder import Recorder
 from ..errors import WplError
 from ..learning.methods import IterationSummary
+from ..runs import atomic
 from .factory import hil_components
 from .log import HilLog, read_log
 from .realtime import RealtimeMaster, SafeStop
@@ -101,6 +102,24 @@ def preflight_text(built: BuiltSystem, rows: list[dict], dry_run: bool) -> str:
     return "\n".join(lines)
 
 
+def claim_bench_folder(out: Path, command: list[str], overwrite: bool = False, replace_previous: bool = False):
+    """The run folder of a bench run, checked and locked before any device is built or connected: a second
+    ``hil run`` into it is refused naming the first (two processes never command one robot from one folder);
+    a folder holding another run's files is refused unless ``overwrite`` (README, "Run folders")."""
+    from ..runs.folder import RunFolder
+
+    return RunFolder.claim(out, command, overwrite=overwrite, replace_previous=replace_previous)
+
+
+def bench_bytes(built: BuiltSystem) -> int:
+    """An upper estimate of what a bench run writes: the log and the time series (20 bytes a value each)."""
+    from ..assembly.prerun import record_bytes
+
+    rows = built._steps() // built.spec.system.record_every_steps + 2
+    columns = 2 + sum(len(c.description.outputs) for c in built.system.components.values())
+    return 2 * record_bytes(rows, columns)
+
+
 def run_bench(
     built: BuiltSystem,
     out: Path,
@@ -111,11 +130,37 @@ def run_bench(
     on_latch=None,
     realtime_priority: int = 0,
     progress=None,
+    folder=None,
 ) -> dict:
     """Pre-flight, confirm, run, save. Returns hil.json's content. ``progress``: called with the master
-    after every step of the real-time loop."""
+    after every step of the real-time loop. ``folder``: ``out`` claimed already (:func:`claim_bench_folder`;
+    claimed here otherwise); its run.json lists every file written and ends with the run's status; the
+    folder is released at the end."""
+    from ..assembly.prerun import system_config
+    from ..errors import OutputError
+    from ..runs.folder import run_failure, say_cleared
+
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = folder or claim_bench_folder(out, ["wpl-mbd", "hil", "run", str(built.file)])
+    try:
+        folder.check_room(bench_bytes(built))
+        manifest = folder.start("hil", system_config(built), inputs=[built.file])
+        say_cleared(folder)
+        try:
+            summary = _run_bench(built, out, folder, yes, dry_run, ask, say, on_latch, realtime_priority, progress)
+        except BaseException as exc:
+            try:
+                manifest.finish(run_failure(exc))
+            except OutputError:
+                pass  # the exception says what went wrong
+            raise
+        manifest.finish(summary["error"])
+        return summary
+    finally:
+        folder.release()
+
+
+def _run_bench(built, out: Path, folder, yes, dry_run, ask, say, on_latch, realtime_priority, progress) -> dict:
     c = built.controller
     master = RealtimeMaster(
         built.system,
@@ -140,6 +185,7 @@ def run_bench(
                 ) from None
             if answer.strip().lower() != "yes":
                 raise WplError("not confirmed: nothing moved")
+        folder.own("run.mcap")  # listed in run.json before it is written
         log = HilLog(
             out / "run.mcap",
             master.keys,
@@ -190,7 +236,7 @@ def run_bench(
     }
     if log is not None:
         summary.update(write_results(built, out / "run.mcap", out, error))
-    (out / "hil.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    atomic.write_text(out / "hil.json", json.dumps(summary, indent=2, default=str) + "\n")  # listed in run.json
     return summary
 
 

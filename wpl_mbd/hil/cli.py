@@ -36,6 +36,12 @@ def add_parser(sub, formatter_class=argparse.HelpFormatter) -> None:
     r.add_argument("--dry-run", action="store_true", help="replace each hil device by its simulator / digital twin")
     r.add_argument("--yes", action="store_true", help="do not ask for confirmation after the pre-flight")
     r.add_argument("--out", help="output folder (default results/<system>-hil[-dry-run]/)")
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="clear --out first when it holds another run's files: those its run.json lists (the default "
+        "folder is replaced by a re-run anyway); a folder with any other file is refused",
+    )
     r.add_argument("--iterations", type=int, help="override the number of iterations (>= 1)")
     r.add_argument(
         "--scenario",
@@ -54,7 +60,8 @@ def add_parser(sub, formatter_class=argparse.HelpFormatter) -> None:
         type=int,
         default=0,
         metavar="P",
-        help="run the loop thread SCHED_FIFO at priority P (1-99; Linux, needs CAP_SYS_NICE)",
+        help="run the loop thread SCHED_FIFO at priority P (0: off; 1-99 on Linux, checked against "
+        "sched_get_priority_min/max; needs CAP_SYS_NICE)",
     )
     progress_.add_option(r)
     r.set_defaults(func=cmd_run)
@@ -79,7 +86,7 @@ def add_parser(sub, formatter_class=argparse.HelpFormatter) -> None:
         help="start the Sawyer digital twin (rosbridge websocket, DART)",
         description="A rosbridge-protocol server on loopback backed by the DART Sawyer; runs until Ctrl-C.",
     )
-    t.add_argument("--port", type=int, default=9090, help="TCP port (0: any free port); default 9090")
+    t.add_argument("--port", type=int, default=9090, help="TCP port, 0-65535 (0: any free port); default 9090")
     t.add_argument("--dart", default="{}", help="DART Sawyer parameters as JSON (gains, task origin, start)")
     progress_.add_option(t)
     t.set_defaults(func=cmd_sawyer_twin)
@@ -93,12 +100,40 @@ def _wait_for_interrupt() -> None:
         pass
 
 
+def check_link(link: str) -> None:
+    """``--link``: a new path (or an old link) in an existing, writable folder; WplError in one line."""
+    import os
+
+    from ..errors import WplError
+
+    path = Path(link)
+    folder = path.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise WplError(f"--link {link}: the folder {folder} {what}; create it or choose another path")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise WplError(f"--link {link}: the folder {folder} is not writable")
+    if path.exists() and not path.is_symlink():
+        raise WplError(
+            f"--link {link}: exists and is not a symlink (the simulator replaces its link at every "
+            f"re-plug); choose a new path"
+        )
+
+
 def cmd_ft300_sim(args) -> int:
+    from ..errors import WplError
     from .ft300_sim import Ft300Simulator
 
+    if args.link is not None:
+        check_link(args.link)
     sim = Ft300Simulator(link=args.link)
     sim.set_force(args.force)
-    print(f"ft300 simulator: {sim.start()}", flush=True)
+    try:
+        path = sim.start()
+    except OSError as exc:
+        sim.stop()
+        raise WplError(f"--link {args.link}: cannot create the device link: {exc.strerror or exc}") from None
+    print(f"ft300 simulator: {path}", flush=True)
     try:
         _wait_for_interrupt()
     finally:
@@ -110,6 +145,8 @@ def cmd_sawyer_twin(args) -> int:
     from ..errors import WplError
     from .sawyer_twin import SawyerTwin
 
+    if not 0 <= args.port <= 65535:
+        raise WplError(f"--port {args.port}: must be a TCP port in [0, 65535] (0: any free port)")
     try:
         params = json.loads(args.dart)
     except json.JSONDecodeError as exc:
@@ -155,15 +192,42 @@ def _ask_reset(master, yes: bool) -> bool:
     return False
 
 
+def check_priority(priority: int) -> None:
+    """``--realtime-priority``: 0 (off) or a SCHED_FIFO priority of this system; WplError in one line."""
+    import os
+
+    from ..errors import WplError
+
+    if priority == 0:
+        return
+    if not hasattr(os, "SCHED_FIFO"):
+        raise WplError(f"--realtime-priority {priority}: SCHED_FIFO is not available on this system (Linux only)")
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if not lo <= priority <= hi:
+        raise WplError(
+            f"--realtime-priority {priority}: must be 0 (off) or a SCHED_FIFO priority in [{lo}, {hi}] "
+            f"(this system's sched_get_priority_min/max)"
+        )
+
+
 def cmd_run(args) -> int:
     from ..assembly.run import progress_hook
-    from .bench import load_bench, run_bench
+    from ..config.system_file import load_system_file
+    from .bench import claim_bench_folder, load_bench, run_bench
 
+    check_priority(args.realtime_priority)
     if args.iterations is not None and not 1 <= args.iterations <= 1000:
         raise SystemExit(f"--iterations = {args.iterations}: must be in [1, 1000]")
-    built = load_bench(args.system, args.dry_run, args.iterations, args.scenario, _overrides(args.set))
-    name = built.spec.system.name
+    overrides = _overrides(args.set)
+    name = load_system_file(args.system)[0].system.name  # the file checked; nothing built, nothing connected
     out = Path(args.out or f"results/{name}-hil{'-dry-run' if args.dry_run else ''}")
+    # the folder is claimed before any device (or its simulator) starts: a second run into it is refused here
+    folder = claim_bench_folder(out, ["wpl-mbd", *args.argv], args.overwrite, replace_previous=not args.out)
+    try:
+        built = load_bench(args.system, args.dry_run, args.iterations, args.scenario, overrides)
+    except BaseException:
+        folder.abandon()  # nothing was written: the folder is as it was
+        raise
 
     def on_latch(master) -> bool:
         with args.progress.paused():
@@ -181,6 +245,7 @@ def cmd_run(args) -> int:
             on_latch=on_latch,
             realtime_priority=args.realtime_priority,
             progress=hook,
+            folder=folder,
         )
     tm = summary["timing"]
     print(

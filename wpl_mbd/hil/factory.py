@@ -11,9 +11,12 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
+import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -36,11 +39,21 @@ def _die_with_parent() -> None:
 
 
 class TwinProcess:
-    """``wpl-mbd hil sawyer-twin`` in a child process (its own core for DART); ``url``, ``stop``."""
+    """``wpl-mbd hil sawyer-twin`` in a child process (its own core for DART); ``url``, ``stop``.
 
-    def __init__(self, dart_parameters: dict, port: int = 0) -> None:
+    Every wait is bounded: the start line within ``start_timeout_s``, the end after SIGINT within
+    :data:`STOP_TIMEOUT_S` (then SIGKILL, and as long again to reap it)."""
+
+    #: seconds the twin has to end after SIGINT (its own stop joins two threads of 2 s each)
+    STOP_TIMEOUT_S = 5.0
+    #: seconds to wait for the twin's start line (DART loads the URDF first)
+    START_TIMEOUT_S = 60.0
+
+    def __init__(self, dart_parameters: dict, port: int = 0, start_timeout_s: float = START_TIMEOUT_S) -> None:
         root = Path(__file__).resolve().parents[2]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+        self._stopping = False
+        self._stderr = tempfile.TemporaryFile()  # read only when the twin fails to start: never fills a pipe
         self.proc = subprocess.Popen(
             [
                 sys.executable,
@@ -54,27 +67,80 @@ class TwinProcess:
                 json.dumps(dart_parameters),
             ],
             stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
+            stderr=self._stderr,
             env=env,
             preexec_fn=_die_with_parent,
             start_new_session=True,
         )  # a Ctrl-C at the terminal reaches the run, not the "robot"
-        assert self.proc.stdout is not None  # stdout=PIPE
-        line = self.proc.stdout.readline()
-        if not line.startswith("sawyer twin: ws://"):
+        try:
+            line = self._start_line(start_timeout_s)
+        except BaseException:
             self.stop()
-            raise WplError(f"the Sawyer twin did not start (wpl-mbd hil sawyer-twin printed {line.strip()!r})")
+            raise
+        if not line.startswith("sawyer twin: ws://"):
+            from .ft300_sim_process import exit_text
+
+            try:  # it printed something else, or ended: its last error line once it has ended
+                self.proc.wait(timeout=self.STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                pass
+            said = self._last_error_line()
+            self.stop()
+            raise WplError(
+                "the Sawyer twin did not start: "
+                + (said or f"wpl-mbd hil sawyer-twin printed {line.strip()!r} and {exit_text(self.proc.poll())}")
+            )
         self.url = line.split()[2]
 
+    def _start_line(self, timeout_s: float) -> str:
+        """The child's first stdout line, or what it printed by the deadline / its end."""
+        assert self.proc.stdout is not None  # stdout=PIPE
+        fd, data = self.proc.stdout.fileno(), b""
+        end = time.monotonic() + timeout_s
+        while b"\n" not in data:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise WplError(f"the Sawyer twin (pid {self.proc.pid}) printed no start line within {timeout_s:g} s")
+            ready, _, _ = select.select([fd], [], [], left)
+            if ready:
+                chunk = os.read(fd, 4096)
+                if not chunk:  # the twin ended
+                    break
+                data += chunk
+        return data.decode("utf-8", "replace").partition("\n")[0]
+
+    def _last_error_line(self) -> str:
+        self._stderr.seek(0)
+        lines = [s for s in self._stderr.read().decode("utf-8", "replace").splitlines() if s.strip()]
+        return lines[-1].removeprefix("error: ") if lines else ""
+
+    def child_failure(self) -> str | None:
+        """Why the twin ended, if it did without being told to (None while it runs or after ``stop``)."""
+        if self._stopping:
+            return None
+        code = self.proc.poll()
+        if code is None:
+            return None
+        from .ft300_sim_process import exit_text
+
+        return f"the Sawyer twin process (pid {self.proc.pid}) ended: {exit_text(code)}"
+
     def stop(self) -> None:
+        """SIGINT, SIGKILL after :data:`STOP_TIMEOUT_S`; returns within twice that."""
+        self._stopping = True
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
-                self.proc.wait(timeout=5.0)
+                self.proc.wait(timeout=self.STOP_TIMEOUT_S)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
-                self.proc.wait()
+                try:
+                    self.proc.wait(timeout=self.STOP_TIMEOUT_S)
+                except subprocess.TimeoutExpired:  # not reaped (uninterruptible in the kernel): leave it
+                    pass
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        self._stderr.close()
 
 
 def twin_parameters(params: dict, bindings: dict) -> dict:
@@ -166,8 +232,11 @@ def hil_components(dry_run: bool):
     try:
         yield built
     except BaseException:
-        for comp in built:
-            comp.terminate()
+        for comp in built:  # every one, whatever the others do
+            try:
+                comp.terminate()
+            except Exception:
+                pass
         raise
     finally:
         _state.update(previous)

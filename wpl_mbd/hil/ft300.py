@@ -28,6 +28,9 @@ from . import ft300_protocol as P
 # state (``connected``, ``last_error``, ``reconnects``), so only pymodbus's criticals pass.
 logging.getLogger("pymodbus.logging").setLevel(logging.CRITICAL)
 
+#: seconds ``close`` waits for the reader thread (it reads with a 5 ms timeout, so it ends within one)
+READER_JOIN_TIMEOUT_S = 2.0
+
 
 class Ft300Error(WplError, RuntimeError):
     """The FT 300 did not answer as its protocol says (names the port and the step)."""
@@ -62,6 +65,7 @@ class Ft300:
         self._arrivals: deque[float] = deque(maxlen=201)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._failure: str | None = None
 
     # -- Modbus ---------------------------------------------------------------------------
     def _connect(self) -> None:
@@ -122,6 +126,7 @@ class Ft300:
     def _send_stop_run(self) -> None:
         """The 0xFF run that ends stream mode: 50 bytes, repeated for 0.5 s, then flush."""
         ser: Any = self._modbus().socket  # the pyserial port (untyped)
+        ser.write_timeout = self.timeout_s  # a port nobody reads (a stalled device) cannot hold a write
         end = time.monotonic() + P.STOP_DURATION_S
         while time.monotonic() < end:
             ser.write(bytes([P.STOP_BYTE]) * P.STOP_RUN_BYTES)
@@ -134,21 +139,32 @@ class Ft300:
         """Configure, identify, start streaming and start the reader thread."""
         self._start()
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"ft300-{self.port}", daemon=True)
+        self._thread = threading.Thread(target=self._guarded_run, name=f"ft300-{self.port}", daemon=True)
         self._thread.start()
         return self
 
+    def child_failure(self) -> str | None:
+        """Why the reader thread ended while the driver is open (None while it runs or after ``close``)."""
+        t = self._thread
+        if t is None or self._stop.is_set() or t.is_alive():
+            return None
+        return f"the FT300 reader thread at {self.port} ended: {self._failure or 'no error recorded'}"
+
     def close(self) -> None:
-        """Stop the reader, end stream mode cleanly (checked by a Modbus read) and close the port."""
+        """Stop the reader, end stream mode cleanly (checked by a Modbus read) and close the port.
+
+        Bounded whatever the device does: the reader's join (:data:`READER_JOIN_TIMEOUT_S`), the
+        0xFF run (0.5 s, each write at most ``timeout_s``), the Modbus read (``timeout_s``, one retry);
+        a device that does not answer is recorded in ``last_error``, not raised."""
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=READER_JOIN_TIMEOUT_S)
             self._thread = None
         if self._client is not None and self.connected:
             try:
                 self._send_stop_run()
                 self.poll_counts()  # answers only once the stream has stopped
-            except (OSError, serial.SerialException) as exc:
+            except (OSError, serial.SerialException, Ft300Error, AttributeError) as exc:
                 self.last_error = f"stop: {exc}"
             finally:
                 self._drop()
@@ -163,6 +179,13 @@ class Ft300:
         except Exception:  # a vanished device may fail to close; the port is gone either way
             pass
         self._client = None
+
+    def _guarded_run(self) -> None:
+        try:
+            self._run()
+        except BaseException as exc:  # recorded for child_failure: the reader's end is not silent
+            self._failure = f"{type(exc).__name__}: {exc}"
+            raise
 
     def _run(self) -> None:
         while not self._stop.is_set():

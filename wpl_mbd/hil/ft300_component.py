@@ -142,12 +142,22 @@ class Ft300Component(Component):
         """Nothing to integrate: the sensor runs on the wall clock."""
 
     def terminate(self) -> None:
-        if self.driver is not None:
-            self.driver.close()
-            self.driver = None
-        if self.simulator is not None:
-            self.simulator.stop()
-            self.simulator = None
+        try:
+            if self.driver is not None:
+                self.driver.close()
+                self.driver = None
+        finally:  # the simulator ends whatever the driver's close did
+            if self.simulator is not None:
+                self.simulator.stop()
+                self.simulator = None
+
+    def child_failure(self) -> str | None:
+        """Why the simulator (dry run) or the driver's reader thread ended unasked, else None."""
+        for child in (self.simulator, self.driver):
+            why = child.child_failure() if child is not None else None
+            if why:
+                return why
+        return None
 
     def preflight(self) -> dict:
         d = self.driver

@@ -37,6 +37,9 @@ from pymodbus.pdu.register_message import (
 
 from . import ft300_protocol as P
 
+#: seconds ``stop`` waits for the simulator's thread
+STOP_TIMEOUT_S = 2.0
+
 IDENTIFICATION: dict[str, Any] = {"firmware": "1.0.0", "serial_number": 0x00012345, "production_year": 2026}
 
 
@@ -95,6 +98,7 @@ class Ft300Simulator:
         self._slave: int | None = None
         self._running = False
         self._thread: threading.Thread | None = None
+        self._failure: str | None = None
 
     # -- device -----------------------------------------------------------------------------
     def _plug(self) -> None:
@@ -112,20 +116,27 @@ class Ft300Simulator:
         """Plug in and start answering; returns the device path."""
         self._plug()
         self._running = True
-        self._thread = threading.Thread(target=self._run, name="ft300-sim", daemon=True)
+        self._thread = threading.Thread(target=self._guarded_run, name="ft300-sim", daemon=True)
         self._thread.start()
         return self.path
 
     def stop(self) -> None:
+        """End the thread (within :data:`STOP_TIMEOUT_S`) and unplug."""
         self._running = False
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=STOP_TIMEOUT_S)
         self._unplug_now()
         if self._dir is not None:
             try:
                 os.rmdir(self._dir)
             except OSError:
                 pass
+
+    def child_failure(self) -> str | None:
+        """Why the simulator's thread ended while it should run (None while it runs or after ``stop``)."""
+        if not self._running or self._thread is None or self._thread.is_alive():
+            return None
+        return f"the FT300 simulator thread ended: {self._failure or 'no error recorded'}"
 
     def _unplug_now(self) -> None:
         with self._lock:
@@ -189,6 +200,13 @@ class Ft300Simulator:
             self.overflow_bytes += len(data)
         except OSError:
             pass
+
+    def _guarded_run(self) -> None:
+        try:
+            self._run()
+        except BaseException as exc:  # recorded for child_failure: the thread's end is not silent
+            self._failure = f"{type(exc).__name__}: {exc}"
+            raise
 
     def _run(self) -> None:
         next_t = time.monotonic() + self.period

@@ -5,6 +5,13 @@ age measure the loop and the link, as on the bench, not the simulator's thread.
 Same use as :class:`~wpl_mbd.hil.ft300_sim.Ft300Simulator` for the FT300 component (``path``,
 ``start``, ``set_force``, ``stop``); the force it streams is shared memory the child reads at
 every frame. The child ends when told to, and on its own when its parent is gone.
+
+Nothing here can block on the child: the parent and the child share no lock. The force is
+lock-free shared memory (a sequence counter the single writer makes odd while it writes; the
+reader retries a torn read and otherwise keeps the last whole one); "stop" and "ready" are
+pipes (closing the parent's end of the stop pipe tells the child, and the child sees the same
+end of file when the parent dies). A child killed while it held a ``multiprocessing`` lock or
+event would leave it held for ever, and the parent's next ``set`` or ``set_force`` with it.
 """
 
 from __future__ import annotations
@@ -12,11 +19,43 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
 from ..errors import ComponentError
 from .ft300_sim import Ft300Simulator, counts_of
+
+#: seconds the child has to end once told (then SIGKILL, and as long again for the kill to be
+#: reaped): :meth:`Ft300SimulatorProcess.stop` returns within twice this
+STOP_TIMEOUT_S = 3.0
+#: seconds ``start`` waits for the device to be plugged in
+START_TIMEOUT_S = 30.0
+_SEQ = 6  # index of the sequence counter after the six counts
+
+
+def exit_text(code: int | None) -> str:
+    """A child's exit code in words: 'killed by SIGKILL', 'exit status 1'."""
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+def read_counts(shared, previous: list[int]) -> list[int]:
+    """The six counts of a whole write (a few tries), else ``previous``."""
+    for _ in range(8):
+        seq = shared[_SEQ]
+        if seq % 2:  # a write in progress
+            continue
+        counts = list(shared[:_SEQ])
+        if shared[_SEQ] == seq:
+            return counts
+    return previous
 
 
 class _SharedForceSimulator(Ft300Simulator):
@@ -27,18 +66,21 @@ class _SharedForceSimulator(Ft300Simulator):
         self._shared = shared
 
     def _emit(self) -> None:
+        counts = read_counts(self._shared, self._counts)
         with self._lock:
-            self._counts = list(self._shared[:])
+            self._counts = counts
         super()._emit()
 
 
 def _serve(path: str, rate_Hz: float, seed: int, shared, ready, stop, parent: int) -> None:
     sim = _SharedForceSimulator(shared, link=path, rate_Hz=rate_Hz, seed=seed)
     sim.start()
-    ready.set()
+    ready.send(sim.path)
+    ready.close()
     try:
-        while not stop.wait(0.2):
-            if os.getppid() != parent:  # the parent died (e.g. SIGKILL): nothing reads the port any more
+        # poll is True on a message or at end of file: the parent closed its end (stop) or died
+        while not stop.poll(0.2):
+            if os.getppid() != parent:  # the parent died and its end somehow stayed open
                 break
     finally:
         sim.stop()
@@ -50,31 +92,72 @@ class Ft300SimulatorProcess:
         self.path = str(Path(self._dir) / "ft300")
         self.rate_Hz, self.seed = float(rate_Hz), int(seed)
         ctx = mp.get_context("spawn")
-        self._shared = ctx.Array("i", 6)
-        self._ready, self._stop = ctx.Event(), ctx.Event()
+        self._shared = ctx.RawArray("i", _SEQ + 1)  # no lock: see the module's note
+        self._ready_r, ready_w = ctx.Pipe(duplex=False)
+        stop_r, self._stop_w = ctx.Pipe(duplex=False)
+        self._child_ends = (ready_w, stop_r)
+        self._stopping = False
         self._proc = ctx.Process(
             target=_serve,
             name="ft300-sim",
             daemon=True,
-            args=(self.path, self.rate_Hz, self.seed, self._shared, self._ready, self._stop, os.getpid()),
+            args=(self.path, self.rate_Hz, self.seed, self._shared, ready_w, stop_r, os.getpid()),
         )
 
-    def start(self, timeout_s: float = 30.0) -> str:
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def start(self, timeout_s: float = START_TIMEOUT_S) -> str:
         """Start the child and wait until the device is plugged in; returns the device path."""
         self._proc.start()
-        if not self._ready.wait(timeout_s):
+        for end in self._child_ends:  # the child holds its own copies: an end of file now means it died
+            end.close()
+        try:
+            if not self._ready_r.poll(timeout_s):
+                raise ComponentError(
+                    "ft300-sim", None, f"the FT300 simulator process did not start within {timeout_s:g} s"
+                )
+            self._ready_r.recv()
+        except (EOFError, OSError):
+            self._proc.join(STOP_TIMEOUT_S)
+            raise ComponentError(
+                "ft300-sim",
+                None,
+                f"the FT300 simulator process (pid {self.pid}) ended before its device was ready: "
+                f"{exit_text(self._proc.exitcode)}",
+            ) from None
+        except BaseException:
             self.stop()
-            raise ComponentError("ft300-sim", None, f"the FT300 simulator process did not start within {timeout_s:g} s")
+            raise
         return self.path
 
     def set_force(self, force_N, moment_N_m=(0.0, 0.0, 0.0)) -> None:
-        self._shared[:] = counts_of(force_N, moment_N_m)
+        counts = counts_of(force_N, moment_N_m)
+        seq = self._shared[_SEQ]
+        self._shared[_SEQ] = seq + 1  # odd: a write in progress
+        self._shared[:_SEQ] = counts
+        self._shared[_SEQ] = seq + 2
+
+    def child_failure(self) -> str | None:
+        """Why the child ended, if it did without being told to (None while it runs or after ``stop``)."""
+        if self._stopping or self._proc.pid is None:
+            return None
+        code = self._proc.exitcode  # polls the child without waiting
+        if code is None:
+            return None
+        return f"the FT300 simulator process (pid {self._proc.pid}) ended: {exit_text(code)}"
 
     def stop(self) -> None:
-        self._stop.set()
+        """Tell the child to end; SIGKILL it after :data:`STOP_TIMEOUT_S`. Returns within twice that."""
+        self._stopping = True
+        self._stop_w.close()  # never blocks, whatever the child's state
+        for end in self._child_ends:  # a child never started
+            end.close()
         if self._proc.pid is not None:
-            self._proc.join(timeout=5.0)
-            if self._proc.is_alive():
+            self._proc.join(timeout=STOP_TIMEOUT_S)
+            if self._proc.exitcode is None:
                 self._proc.kill()
-                self._proc.join(timeout=5.0)
+                self._proc.join(timeout=STOP_TIMEOUT_S)
+        self._ready_r.close()
         shutil.rmtree(self._dir, ignore_errors=True)

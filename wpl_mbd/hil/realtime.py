@@ -145,8 +145,29 @@ class RealtimeMaster(Master):
         self.priority_applied = f"SCHED_FIFO {self.realtime_priority}"
         return old
 
+    def terminate(self) -> None:
+        """Every component's ``terminate``, whatever the others do (each is bounded: docs/hil.md,
+        "Stop paths"); the first failure is raised once all have run."""
+        first: Exception | None = None
+        for comp in self.components:
+            try:
+                self._call(comp, "terminate")
+            except Exception as exc:
+                first = first or exc
+        if first is not None:
+            raise first
+
+    def _dead_child(self, watched) -> None:
+        """A ComponentError naming the component when a process or thread behind it has ended."""
+        for comp in watched:
+            why = comp.child_failure()
+            if why:
+                raise ComponentError(comp.name, self.t, why)
+
     def _run(self, max_steps: int, progress) -> int:
         h = self.h
+        # components with a process or thread behind them (simulator, twin, reader): checked at every point
+        watched = [c for c in self.components if callable(getattr(c, "child_failure", None))]
         t0 = time.monotonic() + h
         wall0 = t0
         k = 0
@@ -157,6 +178,7 @@ class RealtimeMaster(Master):
             self._current = None
             record = self.steps % self.record_every == 0
             self._guarded(self._exchange, record)  # a component's failure named with where and when
+            self._dead_child(watched)  # before the checks: a dead simulator is named, not a stale frame
             reason = self.safety.check(self.values, self._learning())  # the latched reason, or None
             if reason:
                 self._latch(reason)

@@ -177,6 +177,7 @@ class SawyerComponent(Component):
         self.cleared_target: tuple | None = None
         self.ros: Any = None  # the roslibpy.Ros connection, once connected
         self.stopped = False
+        self.stop_error: str | None = None
         self.goals_sent = 0
         self.cancels_sent = 0
         self.last_sent: str | None = None
@@ -373,12 +374,30 @@ class SawyerComponent(Component):
         """After a latched stop was reset: commands resume (the current segment is sent again)."""
         self.stopped = False
 
+    #: seconds ``terminate`` waits for the websocket to close (roslibpy's close handshake)
+    CLOSE_TIMEOUT_S = 2.0
+
     def terminate(self) -> None:
-        if self.ros is not None:
+        """Stop the robot, close the connection: within :data:`CLOSE_TIMEOUT_S` (+ 0.05 s), whatever
+        the link does (a failed stop or close is kept in ``stop_error``, the connection dropped)."""
+        if self.ros is None:
+            return
+        try:
             self.safe_stop()
             time.sleep(0.05)  # let the stop leave before the socket closes
-            self.ros.close()
+        except Exception as exc:  # a dead link: the robot's command timeout holds it
+            self.stop_error = f"stop: {type(exc).__name__}: {exc}"
+        try:
+            self.ros.close(timeout=self.CLOSE_TIMEOUT_S)
+        except Exception as exc:  # roslibpy's RosTimeoutError: the peer did not answer the close
+            self.stop_error = f"close: {type(exc).__name__}: {exc}"
+        finally:
             self.ros = None
+
+    def child_failure(self) -> str | None:
+        """Dry run: why the twin behind the link ended unasked (None while it runs, or no twin)."""
+        check = getattr(self.twin, "child_failure", None)
+        return check() if check is not None else None
 
     def preflight(self) -> dict:
         return {

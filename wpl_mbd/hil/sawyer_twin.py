@@ -6,7 +6,9 @@ Speaks the rosbridge v2 JSON operations a roslibpy client uses (``advertise``, `
 (:class:`~wpl_mbd.components.dart_sawyer.DartSawyer`, compliant mode: Eq. 1-3 with the x, y
 stiffness and damping of the interaction command, z stiff) runs on the wall clock at its
 control period (1 ms), publishing ``joint_states`` and ``endpoint_state`` at 100 Hz (the SDK's
-default rate).
+default rate). Motion segments and command timeouts run on the twin's own simulated time (its
+steps x 1 ms): a twin held off the CPU catches up (up to 0.1 s) with its reference and its
+timeouts where its dynamics are, not where the wall clock has gone meanwhile.
 
 - ``interaction_control_command``: accepted when its x, y stiffness and damping are the twin's
   (the DART gains are fixed when the twin starts; others are recorded as rejected) and z is at
@@ -27,6 +29,7 @@ default rate).
 from __future__ import annotations
 
 import asyncio
+import errno
 import json
 import math
 import threading
@@ -39,6 +42,7 @@ from websockets.asyncio.server import serve
 
 from ..components.dart_sawyer import DartSawyer
 from ..components.sawyer_model import JOINT_NAMES
+from ..errors import WplError
 from . import ros_messages as M
 
 if TYPE_CHECKING:
@@ -47,6 +51,16 @@ if TYPE_CHECKING:
 STATE_RATE_HZ = 100.0
 STATUS_RATE_HZ = 10.0
 COMMAND_TIMEOUT_S = 0.2
+#: seconds ``start`` waits for the websocket server to listen
+START_TIMEOUT_S = 10.0
+#: seconds ``stop`` waits for each of its two threads (DART, websocket server); the server closes
+#: each client connection within ``CLOSE_TIMEOUT_S``
+JOIN_TIMEOUT_S = 2.0
+CLOSE_TIMEOUT_S = 1.0
+
+
+class TwinError(WplError, RuntimeError):
+    """The twin cannot start (its port), in one line."""
 
 
 class _Motion:
@@ -57,7 +71,7 @@ class _Motion:
         self.speed = float(speed)
         lengths = [float(np.linalg.norm(b - a)) for a, b in zip(self.points, self.points[1:])]
         self.ends = np.cumsum([0.0] + [length / self.speed for length in lengths])
-        self.t0: float | None = None  # wall time of the start, set by the first control step
+        self.t0: float | None = None  # twin time of the start, set by the first control step
 
     def at(self, t: float):
         """(position, velocity, index of the last waypoint reached or -1, done)."""
@@ -98,12 +112,16 @@ class SawyerTwin:
         self._goal_id: str | None = None
         self._hold = None
         self._force = np.zeros(3)
-        self._last_heartbeat: float | None = None
+        self._last_heartbeat: float | None = None  # twin time of the last accepted interaction command
+        self._sim_t = 0.0  # the twin's simulated time (s): the clock of its motion and its timeouts
         self._interaction_ok = False
         self._events: list[tuple[str, dict]] = []  # (topic, msg) to publish from the loop
         self.overruns = 0
         self.steps = 0
         self._running = False
+        self._failure: str | None = None  # why a thread of the twin ended, if it did unasked
+        self._loop_thread: threading.Thread | None = None
+        self._dart_thread: threading.Thread | None = None
         # torque mode: (world, skeleton, hand, SawyerModel) of the twin's own arm
         self._raw: tuple[Any, Any, Any, SawyerModel] | None = None
         self._effort: list[float] | None = None  # the last torque command, and when it came
@@ -128,9 +146,12 @@ class SawyerTwin:
         ready = threading.Event()
         self._loop_thread = threading.Thread(target=self._serve, args=(ready,), name="twin-ws", daemon=True)
         self._loop_thread.start()
-        if not ready.wait(10.0):
-            raise RuntimeError("twin: websocket server did not start")
-        self._dart_thread = threading.Thread(target=self._run_dart, name="twin-dart", daemon=True)
+        if not ready.wait(START_TIMEOUT_S) or self._failure is not None:
+            self.stop()
+            raise TwinError(
+                self._failure or f"the Sawyer twin's websocket server did not start within {START_TIMEOUT_S:g} s"
+            )
+        self._dart_thread = threading.Thread(target=self._run_dart_guarded, name="twin-dart", daemon=True)
         self._dart_thread.start()
         return self.url
 
@@ -139,13 +160,28 @@ class SawyerTwin:
         return f"ws://{self.host}:{self.port}"
 
     def stop(self) -> None:
+        """End both threads (each within :data:`JOIN_TIMEOUT_S`) and the DART Sawyer."""
         self._running = False
-        if getattr(self, "_dart_thread", None) is not None:
-            self._dart_thread.join(timeout=5.0)
-        if getattr(self, "_loop", None) is not None:
-            self._loop.call_soon_threadsafe(self._stop_event.set)
-            self._loop_thread.join(timeout=5.0)
+        if self._dart_thread is not None:
+            self._dart_thread.join(timeout=JOIN_TIMEOUT_S)
+        loop, stop_event = getattr(self, "_loop", None), getattr(self, "_stop_event", None)
+        if loop is not None and stop_event is not None:
+            try:
+                loop.call_soon_threadsafe(stop_event.set)
+            except RuntimeError:  # the loop has already ended (the server failed)
+                pass
+        if self._loop_thread is not None:
+            self._loop_thread.join(timeout=JOIN_TIMEOUT_S)
         self.robot.terminate()
+
+    def child_failure(self) -> str | None:
+        """Why a thread of the twin ended while it runs (None while both run, or after ``stop``)."""
+        if not self._running:
+            return None
+        for t in (self._loop_thread, self._dart_thread):
+            if t is not None and not t.is_alive():
+                return f"the Sawyer twin's {t.name} thread ended: {self._failure or 'no error recorded'}"
+        return None
 
     def last_command(self) -> dict | None:
         with self._lock:
@@ -158,6 +194,13 @@ class SawyerTwin:
                 del self.commands[:5000]
 
     # -- DART on the wall clock -------------------------------------------------------------
+    def _run_dart_guarded(self) -> None:
+        try:
+            self._run_dart()
+        except BaseException as exc:  # recorded for child_failure
+            self._failure = f"{type(exc).__name__}: {exc}"
+            raise
+
     def _run_dart(self) -> None:
         t0 = time.monotonic()
         n = 0
@@ -192,12 +235,12 @@ class SawyerTwin:
     def _torque_step(self) -> None:
         assert self._raw is not None  # called in torque mode only
         world, skel, hand, model = self._raw
-        wall = time.monotonic()
+        now = self._sim_t
         with self._lock:
             fresh = (
                 self._effort is not None
                 and self._effort_at is not None  # set with _effort
-                and wall - self._effort_at <= self._joint_timeout_s
+                and now - self._effort_at <= self._joint_timeout_s
             )
             effort, force = (np.array(self._effort) if fresh else None), self._force.copy()
             if not fresh and self._q_hold is None:
@@ -226,18 +269,18 @@ class SawyerTwin:
         self.steps += 1
 
     def _control_step(self, t: float) -> None:
+        self._sim_t = t
         if self._raw is not None:
             self._torque_step()
             return
-        wall = time.monotonic()
         with self._lock:
-            if self._last_heartbeat is not None and wall - self._last_heartbeat > self.timeout_s:
+            if self._last_heartbeat is not None and t - self._last_heartbeat > self.timeout_s:
                 self._last_heartbeat = None
                 self._halt("command timeout", M.ABORTED)
             if self._motion is not None:
                 if self._motion.t0 is None:
-                    self._motion.t0 = wall
-                p, v, k, done = self._motion.at(wall)
+                    self._motion.t0 = t
+                p, v, k, done = self._motion.at(t)
                 self._ref, self._ref_vel = p, v
                 if done:
                     self._finish_goal(M.SUCCEEDED, True, len(self._motion.points) - 2, "")
@@ -319,13 +362,30 @@ class SawyerTwin:
 
     # -- rosbridge ------------------------------------------------------------------------
     def _serve(self, ready: threading.Event) -> None:
-        asyncio.run(self._main(ready))
+        try:
+            asyncio.run(self._main(ready))
+        except OSError as exc:  # cannot listen: the cause in one line, for start() to raise
+            self._failure = self._listen_error(exc)
+        except BaseException as exc:
+            self._failure = f"the Sawyer twin's websocket server failed: {type(exc).__name__}: {exc}"
+        finally:
+            ready.set()
+
+    def _listen_error(self, exc: OSError) -> str:
+        where = f"the Sawyer twin cannot listen on {self.host}:{self.port}"
+        if exc.errno == errno.EADDRINUSE:
+            return f"{where}: the port is in use (EADDRINUSE); choose another --port, or 0 for any free port"
+        if exc.errno == errno.EACCES:
+            return f"{where}: permission denied (EACCES; ports below 1024 need privileges); choose another --port"
+        return f"{where}: {exc.strerror or exc}"
 
     async def _main(self, ready: threading.Event) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop_event = asyncio.Event()
         self._wake = asyncio.Event()
-        async with serve(self._client, self.host, self.port, max_size=2**22, compression=None) as server:
+        async with serve(
+            self._client, self.host, self.port, max_size=2**22, compression=None, close_timeout=CLOSE_TIMEOUT_S
+        ) as server:
             self.port = server.sockets[0].getsockname()[1]
             ready.set()
             pump = asyncio.create_task(self._pump())
@@ -419,7 +479,7 @@ class SawyerTwin:
             )
 
     def _on_publish(self, topic: str, msg: dict) -> None:
-        now = time.monotonic()
+        now = self._sim_t  # the twin's time: a command's age is measured on the clock the arm moves by
         if topic == M.TWIN_HUMAN_FORCE:
             with self._lock:
                 self._force = np.array(M.unvec(msg))

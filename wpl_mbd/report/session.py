@@ -13,7 +13,7 @@ from types import EllipsisType
 
 from ..assembly.run import MethodRun, failure_text
 from ..errors import OutputError
-from ..runs.folder import RunFolder
+from ..runs.folder import MANIFEST, RunFolder, say_cleared
 from ..runs.manifest import Manifest, status_of
 from ..runs.recording import MethodRecording
 from ..runs.signals import deferred_interrupts, interrupts_as_exceptions
@@ -54,12 +54,8 @@ class RunSession:
             out, command, overwrite=overwrite, replace_previous=replace_previous, estimate_bytes=estimate_bytes
         )
         try:
-            if folder.replaced:
-                print(
-                    f"wpl-mbd: cleared {folder.path} ({len(folder.replaced)} entries of the previous run)",
-                    file=sys.stderr,
-                )
-            manifest = Manifest.start(folder.path, command, kind, config, inputs)
+            manifest = folder.start(kind, config, inputs)
+            say_cleared(folder)
         except BaseException:
             folder.release()
             raise
@@ -90,16 +86,25 @@ class RunSession:
                 try:
                     metrics = rebuild(self.path, status=status_of(error))
                 except OutputError as exc:
-                    self._finish(f"writing the results failed: {exc}" if error is None else error)
-                    raise
-                self._finish(error)
+                    # the run's own error first (e.g. the time series that filled the disk), then this one
+                    text = f"writing the results failed: {exc}" if error is None else f"{error}; then {exc}"
+                    self._finish(text, text)
+                    raise OutputError(text) from exc
+                self._finish(error, error or "the run finished and its results are written")
             return metrics
         finally:
             self.folder.release()
 
-    def _finish(self, error: str | None) -> None:
-        self.manifest.data["outputs"] = sorted(p.name for p in self.path.iterdir() if not p.name.startswith("."))
-        self.manifest.finish(error)
+    def _finish(self, error: str | None, what: str | None) -> None:
+        """The final status in run.json; when it cannot be written, OutputError saying so after ``what``."""
+        try:
+            self.manifest.data["outputs"] = sorted(p.name for p in self.path.iterdir() if not p.name.startswith("."))
+        except OSError:
+            pass
+        try:
+            self.manifest.finish(error)
+        except OutputError as exc:
+            raise OutputError(f"{what}; {MANIFEST} could not be updated and still says running ({exc})") from exc
 
     def _stuck(self, signal_name: str) -> None:
         """A signal the main thread cannot take (stuck in a component's native call): keep what we can."""

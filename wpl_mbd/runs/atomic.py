@@ -1,7 +1,9 @@
 """Files replaced atomically: written beside the target, flushed to disk, then renamed over it.
 
 A reader (or a crash) sees the old file or the new one, never a torn or empty one; a failed
-write (full disk, no permission) leaves the old file and raises OutputError.
+write (full disk, no permission) leaves the old file and raises OutputError. In a folder claimed
+by this process (``runs.folder``) the file is listed in its run.json first; a full disk gives back
+the folder's reserve, and ``write_text`` / ``write_json`` then try once more.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import OutputError
+from .folder import note_disk_full, note_written
 
 
 def _umask() -> int:
@@ -29,7 +32,11 @@ def replacing(path: str | os.PathLike, suffix: str = ""):
     """Yield a temporary path beside ``path`` (ending in ``.tmp`` + ``suffix``); on success it is
     fsynced and renamed to ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + suffix)
+    note_written(path)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + suffix)
+    except OSError as exc:
+        raise _failed(path, exc) from exc
     os.close(fd)
     try:
         yield Path(tmp)
@@ -39,10 +46,17 @@ def replacing(path: str | os.PathLike, suffix: str = ""):
         os.replace(tmp, path)
     except OSError as exc:
         _remove(tmp)
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        raise _failed(path, exc) from exc
     except BaseException:
         _remove(tmp)
         raise
+
+
+def _failed(path: Path, exc: OSError) -> OutputError:
+    """The one-line error of a failed write; ``room_given_back``: a full disk got the folder's reserve back."""
+    error = OutputError(f"cannot write {path}: {exc.strerror or exc}")
+    error.room_given_back = note_disk_full(path, exc)  # type: ignore[attr-defined]
+    return error
 
 
 def _remove(tmp: str) -> None:
@@ -53,9 +67,15 @@ def _remove(tmp: str) -> None:
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Replace ``path`` with ``text`` (UTF-8) atomically."""
-    with replacing(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+    """Replace ``path`` with ``text`` (UTF-8) atomically (once more after a full disk gave a reserve back)."""
+    for attempt in (1, 2):
+        try:
+            with replacing(path) as tmp:
+                tmp.write_text(text, encoding="utf-8")
+            break
+        except OutputError as exc:
+            if attempt == 2 or not getattr(exc, "room_given_back", False):
+                raise
     return Path(path)
 
 

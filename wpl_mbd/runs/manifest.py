@@ -5,7 +5,9 @@ scenario file; ``system``: a system file with a controller; ``signals``: a syste
 one), ``config`` (the resolved configuration) and ``config_sha256`` (of its canonical JSON),
 ``inputs`` (files read, with their SHA-256), ``versions`` (Python and packages), ``status``
 (``running``, ``finished``, ``interrupted``, ``failed``), ``error``, ``started_utc`` /
-``ended_utc``, ``methods`` (per method: its files, force and position columns, steps, error).
+``ended_utc``, ``methods`` (per method: its files, force and position columns, steps, error),
+``files`` (every file the run wrote, relative to the folder, each listed before it is written, so a
+killed run's list is whole too: what ``--overwrite`` may remove) and at the end ``outputs``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
+from ..errors import OutputError
 from . import atomic
 from .folder import MANIFEST
 
@@ -84,8 +87,9 @@ class Manifest:
         kind: str,
         config: dict,
         inputs: Iterable[str | os.PathLike] = (),
+        files: Iterable[str] = (),
     ) -> Manifest:
-        """Write run.json with status ``running``."""
+        """Write run.json with status ``running``; ``files``: those listed as the run's so far."""
         config = json_safe(config)
         data = {
             "format": FORMAT,
@@ -103,6 +107,7 @@ class Manifest:
             "versions": versions(),
             "executable": sys.executable,
             "methods": {},
+            "files": _unique([MANIFEST, *files]),
         }
         manifest = cls(Path(folder), data)
         manifest.save()
@@ -113,8 +118,57 @@ class Manifest:
         path = Path(folder) / MANIFEST
         return cls(Path(folder), json.loads(path.read_text(encoding="utf-8")))
 
+    @classmethod
+    def load(cls, folder: str | os.PathLike) -> Manifest:
+        """The run.json of ``folder``, checked to be a wpl-mbd run's (OutputError, one line, otherwise)."""
+        path = Path(folder) / MANIFEST
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError:
+            raise OutputError(f"{path}: not a wpl-mbd run.json (not UTF-8 text)") from None
+        except ValueError as exc:
+            raise OutputError(f"{path}: not a wpl-mbd run.json (not JSON, e.g. empty or cut: {exc})") from None
+        except OSError as exc:
+            raise OutputError(f"cannot read {path}: {exc.strerror or exc}") from exc
+        problem = manifest_problem(data)
+        if problem is not None:
+            raise OutputError(f"{path}: not a wpl-mbd run.json ({problem})")
+        try:
+            listed_files(data)
+        except ValueError as exc:
+            raise OutputError(f"{path}: lists {exc}, a path outside its folder") from None
+        return cls(Path(folder), data)
+
+    def resume(self, command: list[str]) -> None:
+        """The run goes on (a study resumed): status ``running`` again, for ``command`` in this process."""
+        sessions = int(self.data.get("sessions") or 1) + 1
+        self.data.update(
+            status="running", error=None, ended_utc=None, command=list(command), pid=os.getpid(), sessions=sessions
+        )
+        self.data["files"] = _unique([MANIFEST, *sorted(listed_files(self.data))])
+        self.save()
+
     def save(self) -> None:
         atomic.write_json(self.path, self.data)
+
+    @property
+    def files(self) -> list[str]:
+        return self.data.setdefault("files", [MANIFEST])
+
+    def own(self, names: Iterable[str]) -> None:
+        """List ``names`` (relative to the folder) as the run's; run.json is rewritten when one is new."""
+        files = self.files
+        new = [n for n in _unique(names) if n not in set(files)]
+        if new:
+            files.extend(new)
+            self.save()
+
+    def disown(self, names: Iterable[str]) -> None:
+        """No longer list ``names`` (e.g. a staging folder emptied into place)."""
+        gone = set(names)
+        if gone & set(self.files):
+            self.data["files"] = [n for n in self.files if n not in gone]
+            self.save()
 
     def method(self, name: str, **fields) -> None:
         """Add or update the entry of method ``name``."""
@@ -122,13 +176,72 @@ class Manifest:
         self.save()
 
     def finish(self, error: str | None) -> None:
-        """Set the final status from the run's error (None: finished)."""
+        """Set the final status from the run's error (None: finished); ``files`` keeps those still there
+        (the run removes its ``.unflushed`` files when it ends)."""
+        folder = self.path.parent
+        self.data["files"] = [f for f in self.files if f == MANIFEST or f.endswith("/") or (folder / f).exists()]
         self.data.update(status=status_of(error), error=error, ended_utc=_now())
         self.save()
 
     @property
     def status(self) -> str:
         return self.data["status"]
+
+
+def _unique(names: Iterable[str]) -> list[str]:
+    return list(dict.fromkeys(names))
+
+
+def _safe(name: object) -> bool:
+    """A relative path inside the folder: no ``..``, not absolute, not empty."""
+    if not isinstance(name, str) or not name or "\0" in name or name.startswith("/"):
+        return False
+    parts = [p for p in name.rstrip("/").split("/")]
+    return bool(parts) and all(p not in ("", ".", "..") for p in parts)
+
+
+def manifest_problem(data) -> str | None:
+    """Why ``data`` (a parsed run.json) is not a wpl-mbd run's, or None when it is."""
+    if not isinstance(data, dict):
+        return f"a JSON {type(data).__name__}, not an object"
+    if data.get("format") != FORMAT:
+        return f'no "format": "{FORMAT}"'
+    if not isinstance(data.get("command"), list):
+        return '"command" is not a list'
+    if data.get("status") not in STATUSES:
+        return f'"status" is not one of {", ".join(STATUSES)}'
+    if not isinstance(data.get("kind"), str):
+        return '"kind" is not a string'
+    methods = data.get("methods")
+    if not isinstance(methods, dict) or not all(isinstance(m, dict) for m in methods.values()):
+        return '"methods" is not an object of objects'
+    files = data.get("files", [])
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return '"files" is not a list of paths'
+    return None
+
+
+def listed_files(data: dict) -> list[str]:
+    """The files a run.json lists as its run's (run.json included); ValueError naming a path outside the
+    folder. A run.json written before ``files`` existed: its methods' files and its ``outputs``."""
+    if "files" in data:
+        names = list(data["files"])
+    else:
+        names = [str(n) for n in data.get("outputs") or []]
+        for entry in (data.get("methods") or {}).values():
+            for key in ("timeseries", "iterations"):
+                if isinstance(entry.get(key), str):
+                    names.append(entry[key])
+            if isinstance(entry.get("timeseries"), str):
+                names.append(entry["timeseries"] + ".unflushed")
+    for entry in (data.get("methods") or {}).values():
+        for key in ("timeseries", "iterations"):
+            if key in entry and not (_safe(entry[key]) and "/" not in entry[key]):
+                raise ValueError(f"{entry[key]!r} (methods ... {key})")
+    for name in names:
+        if not _safe(name):
+            raise ValueError(repr(name))
+    return _unique([MANIFEST, *names])
 
 
 def _now() -> str:

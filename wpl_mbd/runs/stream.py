@@ -10,10 +10,14 @@ without a chance to flush (SIGKILL, a segfault or ``exit()`` inside an FMU) lose
 sample, and ``recover_unflushed`` (run by ``wpl-mbd report``) moves those rows into the CSV.
 ``read_timeseries`` reads every complete line, and the unflushed rows after them; a torn last
 line (a kill during a write) is left out. ``JsonLines``: one JSON object per line, written and flushed one by one.
+Both list their files in the run.json of the folder they are in before creating them
+(``runs.folder.note_written``); a write that finds the disk full names its file and gives the
+folder's reserve back for the results (``note_disk_full``).
 """
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 import os
@@ -23,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OutputError
+from .folder import note_disk_full, note_written
 from .signals import critical
 
 FLUSH_S = 1.0
@@ -46,13 +51,22 @@ class TimeseriesWriter:
         self.rows = 0  # rows written to the file so far
         self._buffer: list[list[float]] = []
         self._failed: OutputError | None = None
+        note_written(self.path, unflushed_path(self.path), growing=True)
         try:
-            self._fh = open(self.path, "wb")
-            self._fh.write((",".join(self.columns) + "\n").encode())
-            self._fh.flush()
-            self._tail = os.open(unflushed_path(self.path), os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
         except OSError as exc:
+            note_disk_full(self.path, exc)
             raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+        try:
+            _write_all(self._fd, (",".join(self.columns) + "\n").encode())
+            self._tail = os.open(
+                unflushed_path(self.path), os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND | os.O_CLOEXEC, 0o644
+            )
+        except OSError as exc:
+            os.close(self._fd)
+            note_disk_full(self.path, exc)
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+        self._closed = False
         self._last = time.monotonic()
 
     def append(self, row: list[float]) -> None:
@@ -60,12 +74,9 @@ class TimeseriesWriter:
         self._buffer.append(row)
         if self._failed is None:
             try:
-                os.write(self._tail, np.asarray(row, dtype=np.float64).tobytes())
+                _write_all(self._tail, np.asarray(row, dtype=np.float64).tobytes())
             except OSError as exc:
-                self._failed = OutputError(
-                    f"cannot write {unflushed_path(self.path)}: {exc.strerror or exc} "
-                    f"({self.rows} rows were written before)"
-                )
+                self._failed = self._error(exc, f" (its rows not yet in it, {unflushed_path(self.path).name})")
                 raise self._failed from exc
         if len(self._buffer) >= self.max_rows or time.monotonic() - self._last >= self.flush_s:
             self.flush()
@@ -81,29 +92,35 @@ class TimeseriesWriter:
             rows, self._buffer = self._buffer, []
             data = _csv_lines(np.asarray(rows, dtype=float).reshape(len(rows), len(self.columns)))
             try:
-                self._fh.write(data)
-                self._fh.flush()
+                _write_all(self._fd, data)
                 os.ftruncate(self._tail, 0)  # those rows are in the CSV now (a crash in between: read dedups)
             except OSError as exc:
-                self._failed = OutputError(
-                    f"cannot write {self.path}: {exc.strerror or exc} ({self.rows} rows were written before)"
-                )
+                self._failed = self._error(exc, "")
                 raise self._failed from exc
             self.rows += len(rows)
 
+    def _error(self, exc: OSError, what: str) -> OutputError:
+        """The failed write's one line, naming this time series; a full disk gives the folder's reserve back."""
+        full = " (the disk is full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
+        note_disk_full(self.path, exc)
+        return OutputError(
+            f"cannot write {self.path}{what}: {exc.strerror or exc}{full}; {self.rows} rows were written before"
+        )
+
     def close(self) -> None:
         """Flush, fsync and close (safe to call twice, and after a failed write)."""
-        if self._fh.closed:
+        if self._closed:
             return
         try:
             if self._failed is None:
                 self.flush()
-                os.fsync(self._fh.fileno())
+                os.fsync(self._fd)
         except OSError as exc:
             raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
         finally:
+            self._closed = True
             try:
-                self._fh.close()
+                os.close(self._fd)
             except OSError:
                 pass
             try:
@@ -115,9 +132,17 @@ class TimeseriesWriter:
 
     def read(self) -> np.ndarray:
         """Everything written so far (the buffer is flushed first), as an (n, columns) array."""
-        if not self._fh.closed:
+        if not self._closed:
             self.flush()
         return read_timeseries(self.path)[1]
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """All of ``data`` to ``fd`` (a short write is continued; an error raises OSError)."""
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
 
 
 def _csv_lines(array: np.ndarray) -> bytes:
@@ -153,9 +178,14 @@ def read_timeseries(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
 
 def recover_unflushed(path: str | os.PathLike) -> int:
     """Move the unflushed rows of a dead writer into the CSV (whole lines); the number of rows moved."""
+    from .folder import owner_of
+
     path = Path(path)
     tail = unflushed_path(path)
     if not tail.is_file():
+        return 0
+    folder = owner_of(path)
+    if folder is not None and folder.disk_full is not None:  # the room left is for the results; readers find them
         return 0
     columns, array = _read_csv(path)
     extra = _unflushed_rows(path, len(columns), float(array[-1, 0]) if len(array) else None)
@@ -203,9 +233,11 @@ class JsonLines:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
+        note_written(self.path, growing=True)
         try:
             self._fh = open(self.path, "a", encoding="utf-8")
         except OSError as exc:
+            note_disk_full(self.path, exc)
             raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
 
     def append(self, obj) -> None:
@@ -215,6 +247,7 @@ class JsonLines:
                 self._fh.write(line)
                 self._fh.flush()
             except OSError as exc:
+                note_disk_full(self.path, exc)
                 raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
 
     def close(self) -> None:

@@ -30,9 +30,13 @@ def sweep_command(
     limit: int | None = None,
     progress: bool | Progress = True,
     retry_failed: bool = False,
+    overwrite: bool = False,
+    command: list[str] | None = None,
 ) -> int:
     """Run ``setup`` (validation, expansion, budgets), the study's missing cases and its summary;
-    the exit status: 0, 1 when a case failed, 130 when interrupted (SIGINT or SIGTERM)."""
+    the exit status: 0, 1 when a case failed, 130 when interrupted (SIGINT or SIGTERM). The output
+    folder is claimed from the set-up's end to the summary's (``sweep.study_folder``: ``command``
+    holds its lock; ``overwrite`` clears another study's or another run's files first)."""
     with sweep_signals() as signals:
         where: dict = {}
         try:
@@ -42,7 +46,10 @@ def sweep_command(
                 return 0
             where["study"], where["out"] = study, out = prepared
             checkpoint("expanded")
-            return _run_and_summarize(study, out, workers, scheduler, limit, progress, retry_failed, signals)
+            from .sweep import study_folder
+
+            with study_folder(study, out, command, overwrite):
+                return _run_and_summarize(study, out, workers, scheduler, limit, progress, retry_failed, signals)
         except KeyboardInterrupt as exc:
             return _interrupted(signals, exc, where)
         except Exception as exc:

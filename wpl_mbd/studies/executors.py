@@ -218,6 +218,7 @@ class DaskCluster:
         POLL_S (or at once when a signal comes), so an interrupt cancels the rest at the next check."""
         from distributed import as_completed
 
+        resource_tracker.ensure_running()  # first: its start unblocks SIGINT (it ignores SIGINT itself)
         with children_immune():  # a LocalCluster's workers ignore a terminal's Ctrl-C: the driver decides
             client = self._client()
         futures: dict[Any, dict] = {}
@@ -247,9 +248,14 @@ class DaskCluster:
                     if not batch:
                         signals.sleep(POLL_S)
         finally:
-            for fut in futures:
-                fut.cancel()
-            client.close()
-            if self._cluster is not None:
+            if self._cluster is None:  # a cluster of others: stop computing what nobody will record
+                for fut in futures:
+                    fut.cancel()
+                client.close()
+            elif futures:  # ours, interrupted: its workers end with it (first: they do not log the cancellations)
+                self._cluster.close()
+                client.close()
+            else:
+                client.close()
                 self._cluster.close()
             checkpoint("shutdown")

@@ -187,8 +187,8 @@ def _hook() -> tuple[str, int, float, int, bool] | None:
     text = os.environ.get(HOOK_ENV)
     if not text:
         return None
-    finalizer = text.endswith("~finalizer")
-    text = text.removesuffix("~finalizer")
+    finalizer = "~finalizer" in text
+    text = text.replace("~finalizer", "")
     text, _, name = text.partition("/")
     signum = signal.Signals[name if name.startswith("SIG") else "SIG" + name] if name else signal.SIGINT
     text, _, ms = text.partition("+")

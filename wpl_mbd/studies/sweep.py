@@ -8,6 +8,9 @@ terminates the running cases (they are not recorded), and SweepInterrupted is ra
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,7 +47,8 @@ def run_study(
 
     ``retry_failed``: the cases recorded as failed are removed first and run again. ``progress``: a
     :class:`~wpl_mbd.progress.Progress`, or whether to report on stderr."""
-    with sweep_signals() as signals, signals.deferred():  # recorded, checked by the executor, raised at the end
+    claim = nullcontext() if _claimed(out) else study_folder(study, out)  # the CLI claims before the set-up ends
+    with claim, sweep_signals() as signals, signals.deferred():  # recorded, checked by the executor, raised at the end
         return _run(study, Path(out), workers, scheduler, limit, progress, retry_failed, signals)
 
 
@@ -90,3 +94,111 @@ def _run(
             executor.run(todo, str(study.file), on_start, on_done, signals)
     checkpoint("finished")
     return SweepOutcome(len(study.cases), len(done), counts["ran"], counts["failed"], out)
+
+
+# ---------------------------------------------------------------------- the study's folder
+def study_files(study: Study) -> list[str]:
+    """The files a sweep of ``study`` may write (its summary's figures are listed as they are written)."""
+    names = ["study.json", "log.txt", "summary.md"]
+    names += [f"cases/case-{c['case_id']}.parquet" for c in study.cases]
+    if study.spec.study.timeseries:
+        names += [f"timeseries/case-{c['case_id']}.parquet" for c in study.cases]
+    return names
+
+
+def _claimed(out: str | Path) -> bool:
+    """Whether this process holds ``out`` already (``study_folder``)."""
+    import os
+
+    from ..runs.folder import owner_of
+
+    folder = owner_of(Path(out) / "study.json")
+    return folder is not None and os.path.abspath(folder.path) == os.path.abspath(out)
+
+
+@contextmanager
+def study_folder(
+    study: Study, out: str | Path, command: list[str] | None = None, overwrite: bool = False
+) -> Iterator[object]:
+    """``out`` claimed for a sweep of ``study`` (runs.folder: checks, the lock naming its holder, run.json
+    listing the study's files before they are written). The same study's folder is taken up again
+    (resume); another study's, or another command's run, is refused unless ``overwrite`` (then its listed
+    files are removed first). When the block ends: the status (finished, interrupted or failed), the release."""
+    from ..errors import OutputError
+    from ..runs.folder import MANIFEST, RunFolder, run_failure, say_cleared
+    from ..runs.manifest import Manifest
+
+    command = command or ["wpl-mbd", "sweep", str(study.file)]
+
+    def same_study(previous: dict) -> bool:
+        return (
+            previous.get("kind") == "study" and (previous.get("config") or {}).get("fingerprint") == study.fingerprint
+        )
+
+    folder = RunFolder.claim(
+        out, command, overwrite=overwrite, resume=same_study, legacy=lambda files: _legacy(Path(out), files)
+    )
+    try:
+        if folder.previous is not None and (folder.path / MANIFEST).is_file():  # the same study: resumed
+            folder.manifest = manifest = Manifest(folder.path, folder.previous)
+            manifest.resume(command)
+        else:
+            config = {
+                "study": study.name,
+                "study_file": str(study.file),
+                "fingerprint": study.fingerprint,
+                "cases": len(study.cases),
+            }
+            folder.own(*(folder.previous or {}).get("files", []))  # a folder from before run.json listed files
+            manifest = folder.start("study", config, inputs=[study.file])
+            say_cleared(folder)
+        manifest.own(study_files(study))
+    except BaseException:
+        folder.release()
+        raise
+    try:
+        yield folder
+    except BaseException as exc:
+        try:
+            manifest.finish(run_failure(exc))
+        except OutputError:
+            pass
+        raise
+    else:
+        manifest.finish(None)
+    finally:
+        folder.release()
+
+
+_LEGACY = (
+    r"study\.json",
+    r"log\.txt",
+    r"summary\.md",
+    r"(cases|timeseries)/case-[^/]+\.parquet",
+    r"figures/[^/]+\.png",
+)
+
+
+def _legacy(out: Path, files: list[str]) -> dict | None:
+    """A study folder written before run.json listed files (study.json, cases/, ...): what its run.json
+    would have been (kind, fingerprint, the files), or None when it holds anything else."""
+    import re
+
+    if "study.json" not in files:
+        return None
+    pattern = re.compile("|".join(_LEGACY) + r"|(.*/)?\.[^/]*tmp[^/]*")
+    if not all(pattern.fullmatch(f) for f in files):
+        return None
+    try:
+        info = json.loads((out / "study.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict):
+        return None
+    return {
+        "kind": "study",
+        "command": ["wpl-mbd", "sweep", str(info.get("study_file"))],
+        "config": {"fingerprint": info.get("fingerprint")},
+        "status": "?",
+        "files": files,
+    }
