@@ -47,15 +47,20 @@ def _expected_y(n: int, h: float) -> np.ndarray:
         ("segv", "the FMU's process was killed by signal SIGSEGV"),
         ("abort", "the FMU's process was killed by signal SIGABRT"),
         ("exit", "the FMU's process exited with status 3"),
-        ("hang", "did not return within step_timeout_s = 0.5 s; its process was killed"),
+        ("hang", "did not return within step_timeout_s = {timeout:g} s; its process was killed"),
     ],
 )
-def test_an_isolated_fmu_fault_is_a_component_error_with_a_complete_record(fault_dir, tmp_path, capsys, fault, what):
-    path = system_file(tmp_path, fault_dir / f"fault_{fault}.fmu", 0.5, H, 1.0, isolate=True, step_timeout_s=0.5)
+def test_an_isolated_fmu_fault_is_a_component_error_with_a_complete_record(
+    fault_dir, tmp_path, capsys, pace, fault, what
+):
+    # every step before the fault is a pipe round trip to the FMU's process: the timeout must not
+    # catch one of those on a loaded machine, so it is 0.5 s or twice the measured pace
+    timeout = max(0.5, round(2 * pace, 1))
+    path = system_file(tmp_path, fault_dir / f"fault_{fault}.fmu", 0.5, H, 1.0, isolate=True, step_timeout_s=timeout)
     out = tmp_path / "out"
     assert main(["simulate", str(path), "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip()
-    expected = f"component 'f' at t = 0.5 s: fmi2DoStep: {what}"
+    expected = f"component 'f' at t = 0.5 s: fmi2DoStep: {what.format(timeout=timeout)}"
     assert len(err.splitlines()) == 1 and expected in err, err
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["status"] == "failed" and expected in manifest["error"]
@@ -85,7 +90,7 @@ def test_an_isolated_fmu_gives_the_same_record_as_in_process(tmp_path):
 
 @pytest.mark.parametrize("fault, code", [("segv", -signal.SIGSEGV), ("exit", 3)])
 def test_without_isolation_a_crash_kills_the_run_but_the_folder_keeps_every_sample_before_it(
-    fault_dir, tmp_path, fault, code
+    fault_dir, tmp_path, pace, fault, code
 ):
     h, fail = 0.001, 6.0
     path = system_file(tmp_path, fault_dir / f"fault_{fault}.fmu", fail, h, 10.0)
@@ -95,7 +100,7 @@ def test_without_isolation_a_crash_kills_the_run_but_the_folder_keeps_every_samp
         env={**os.environ, "PYTHONPATH": str(ROOT)},
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=200 * pace,  # a bound of the machine's measured pace (about 100 s when idle)
     )
     assert proc.returncode == code
     assert json.loads((out / "run.json").read_text())["status"] == "running"
@@ -110,7 +115,7 @@ def test_without_isolation_a_crash_kills_the_run_but_the_folder_keeps_every_samp
     assert len(lines) == 1 + before and lines[-1].startswith("6,")
 
 
-def test_without_isolation_sigterm_still_stops_a_run_stuck_in_a_hanging_fmu(fault_dir, tmp_path):
+def test_without_isolation_sigterm_still_stops_a_run_stuck_in_a_hanging_fmu(fault_dir, tmp_path, pace):
     h, fail = 0.001, 5.0
     path = system_file(tmp_path, fault_dir / "fault_hang.fmu", fail, h, 10.0)
     out = tmp_path / "out"
@@ -125,7 +130,7 @@ def test_without_isolation_sigterm_still_stops_a_run_stuck_in_a_hanging_fmu(faul
             break
     proc.send_signal(signal.SIGTERM)
     err = proc.stderr.read()
-    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    assert proc.wait(timeout=100 * pace) == 128 + signal.SIGTERM
     assert "interrupted (SIGTERM) while a component's call did not return" in err and "Traceback" not in err
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["status"] == "interrupted" and "stuck in native code" in manifest["error"]
@@ -135,7 +140,7 @@ def test_without_isolation_sigterm_still_stops_a_run_stuck_in_a_hanging_fmu(faul
     np.testing.assert_allclose(rows[:, 1], _expected_y(n, h), rtol=0, atol=1e-9)
 
 
-def test_ctrl_c_stops_a_run_whose_isolated_fmu_hangs_without_a_timeout(fault_dir, tmp_path):
+def test_ctrl_c_stops_a_run_whose_isolated_fmu_hangs_without_a_timeout(fault_dir, tmp_path, pace):
     path = system_file(tmp_path, fault_dir / "fault_hang.fmu", 0.5, H, 1.0, isolate=True)
     out = tmp_path / "out"
     proc = subprocess.Popen(
@@ -149,7 +154,7 @@ def test_ctrl_c_stops_a_run_whose_isolated_fmu_hangs_without_a_timeout(fault_dir
             break
     proc.send_signal(signal.SIGINT)
     err = proc.stderr.read()
-    assert proc.wait(timeout=60) == 1 and "error: interrupted (SIGINT)" in err and "Traceback" not in err
+    assert proc.wait(timeout=100 * pace) == 1 and "error: interrupted (SIGINT)" in err and "Traceback" not in err
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
     _, rows = read_timeseries(out / "timeseries.csv")
     np.testing.assert_allclose(rows[:, 1], _expected_y(51, H), rtol=0, atol=1e-12)

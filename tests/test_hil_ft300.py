@@ -46,7 +46,7 @@ def wait_for(cond, paces=6.0):
     return False
 
 
-MARKER = (4321, -4321, 1234, 0, 0, 0)  # counts the stream never carries in these tests
+MARKER = (4321, -4321, 1234, 0, 0, 0)  # counts the stream never carries in these tests (0.01 N each)
 
 
 def stall_and_quiet(sim, drv) -> None:
@@ -54,7 +54,8 @@ def stall_and_quiet(sim, drv) -> None:
     a marker frame written after the stall is the last thing on the wire."""
     sim.stall(30.0)
     sim.send_raw(frame(MARKER))
-    assert wait_for(lambda: drv.latest() is not None and drv.latest().counts == MARKER)
+    force = tuple(c / 100 for c in MARKER[:3])
+    assert wait_for(lambda: drv.latest() is not None and drv.latest().force_N == pytest.approx(force, abs=1e-12))
 
 
 @pytest.fixture(scope="module")

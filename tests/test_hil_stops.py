@@ -109,6 +109,8 @@ def test_a_child_killed_mid_dry_run_ends_the_run_with_one_line_and_its_files(tmp
         pid = until(
             lambda: next((p for p, c in children(proc.pid).items() if child in c), None), 10 * pace, f"no {child}"
         )
+        devices = [p for p, c in children(proc.pid).items() if "spawn_main" in c or "sawyer-twin" in c]
+        assert len(devices) == 2  # the simulator and the twin
         time.sleep(0.5)  # mid run: some points logged
         os.kill(pid, signal.SIGKILL)
         # detected at the next point, then the devices' teardown, then the results from the log
@@ -127,7 +129,8 @@ def test_a_child_killed_mid_dry_run_ends_the_run_with_one_line_and_its_files(tmp
     log = read_log(out / "run.mcap")
     assert len(log["samples"]) > 0  # the record up to the kill
     assert any(e.get("kind") == "error" and named in e.get("error", "") for e in log["events"]), log["events"]
-    assert not {p for p, c in children(proc.pid).items()}  # nothing left behind (the run's pid is reaped)
+    # no device outlives the run (the other one stopped by the teardown, the killed one reaped)
+    until(lambda: not any(Path(f"/proc/{p}").exists() for p in devices), 10 * pace, "a device outlived the run")
 
 
 # -- each stop path, bounded whatever the child's state ----------------------------------------

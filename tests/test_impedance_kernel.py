@@ -131,7 +131,11 @@ def _python(code: str) -> str:
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    from conftest import pace_for
+
+    # numba compiles the law in the child: a bound of the machine's measured pace (about 300 s when idle)
+    bound = 600 * pace_for(__name__)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=bound)
     assert done.returncode == 0, done.stderr
     return done.stdout
 

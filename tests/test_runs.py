@@ -98,7 +98,9 @@ def _check_record_against_reference(out: Path, scenario_path: Path) -> tuple[int
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_interrupt_keeps_the_whole_record_and_report_rebuilds_the_same_metrics(long_scenario, tmp_path, sig, capsys):
+def test_interrupt_keeps_the_whole_record_and_report_rebuilds_the_same_metrics(
+    long_scenario, tmp_path, sig, capsys, pace
+):
     out = tmp_path / "run"
     proc = _start(long_scenario, out)
     _wait_for_iterations(proc, out, 3)
@@ -108,7 +110,7 @@ def test_interrupt_keeps_the_whole_record_and_report_rebuilds_the_same_metrics(l
         assert len(err.splitlines()) == 1 and f"is in use by another run: pid {proc.pid}" in err
         assert "--out" in err and "wpl-mbd simulate" in err
     proc.send_signal(sig)
-    stdout, stderr = proc.communicate(timeout=120)
+    stdout, stderr = proc.communicate(timeout=200 * pace)  # a bound of the measured pace (about 100 s when idle)
     assert proc.returncode == 1, stderr
     assert f"stopped early: interrupted ({sig.name})" in stderr and "Traceback" not in stderr
     manifest = json.loads((out / "run.json").read_text())
@@ -126,12 +128,12 @@ def test_interrupt_keeps_the_whole_record_and_report_rebuilds_the_same_metrics(l
     assert (out / "fig4-paths.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_sigkill_leaves_a_readable_record_that_report_marks_unfinished(long_scenario, tmp_path, capsys):
+def test_sigkill_leaves_a_readable_record_that_report_marks_unfinished(long_scenario, tmp_path, capsys, pace):
     out = tmp_path / "run"
     proc = _start(long_scenario, out)
     _wait_for_iterations(proc, out, 3)
     proc.kill()
-    proc.communicate(timeout=60)
+    proc.communicate(timeout=100 * pace)
     assert proc.returncode == -signal.SIGKILL
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["status"] == "running" and manifest["command"][:2] == ["wpl-mbd", "simulate"]
@@ -280,7 +282,7 @@ def test_no_room_for_the_estimated_output_is_refused_before_work(tmp_path):
         pass
 
 
-def test_a_file_size_limit_mid_run_fails_the_run_with_its_record_whole(tmp_path):
+def test_a_file_size_limit_mid_run_fails_the_run_with_its_record_whole(tmp_path, pace):
     """A full disk, as RLIMIT_FSIZE gives it (EFBIG): the run fails with one line, whole lines kept."""
     out = tmp_path / "out"
     limit = 300_000
@@ -290,7 +292,7 @@ def test_a_file_size_limit_mid_run_fails_the_run_with_its_record_whole(tmp_path)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     proc = _start(models_dir() / "paper-sim.toml", out, preexec_fn=small_files)
-    _, stderr = proc.communicate(timeout=120)
+    _, stderr = proc.communicate(timeout=200 * pace)
     assert proc.returncode == 1 and "Traceback" not in stderr
     assert "cannot write" in stderr and "File too large" in stderr
     manifest = json.loads((out / "run.json").read_text())

@@ -663,7 +663,7 @@ def build_parser() -> argparse.ArgumentParser:
         "binary is loaded (in a child process) and initialised once with the file's parameters: "
         "that runs its code; --no-native checks it statically only (docs/components.md).",
     )
-    p.add_argument("file", metavar="FILE", help="scenario file, scenario name, system file or .fmu file")
+    p.add_argument("file", metavar="FILE", help="scenario file, scenario name or system file, or an .fmu file")
     p.add_argument(
         "--no-native",
         action="store_true",

@@ -86,6 +86,8 @@ def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
             except OutputError:  # e.g. the disk is still full: the rows stay where the reader finds them
                 pass
     runs = load_runs(folder, manifest)
+    if not runs:  # ended (killed) before its first method recorded a row: nothing to rebuild
+        return {}
     for name, run in runs.items():
         if status == "running" and not manifest.data["methods"][name].get("done") and run.error is None:
             run.error = "unfinished: the process ended during this method (killed or crashed)"

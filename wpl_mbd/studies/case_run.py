@@ -173,7 +173,11 @@ def analysis_prediction(built, analysis: dict) -> dict:
     """lambda, K_h and rho = |1 - lambda K_h| (Eq. 15) of the case's ILC; None without an ILC."""
     from ..learning.ilc import ilc_contraction
 
-    out = {"analysis_lambda_m_per_N": None, "analysis_stiffness_N_per_m": None, "analysis_rho": None}
+    out: dict[str, float | None] = {
+        "analysis_lambda_m_per_N": None,
+        "analysis_stiffness_N_per_m": None,
+        "analysis_rho": None,
+    }
     if built.scenario is None or built.method not in ("proposed", "ilc"):
         return out
     key = analysis["learning_rate_key"]

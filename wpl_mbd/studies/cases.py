@@ -12,9 +12,14 @@ import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import ConfigError
 from .spec import SYSTEM_KEYS, StudyFile, load_study_file, resolve_study
+
+if TYPE_CHECKING:
+    from ..components.protocol import ComponentDescription
+    from ..config.system_file import SystemFile
 
 
 @dataclass(frozen=True)
@@ -177,8 +182,8 @@ def expand(path: str | Path, edit=None) -> Study:
     if spec.summary.compare is not None and spec.summary.compare not in seen:
         raise ConfigError(file, "summary.compare", spec.summary.compare, f"must be a varied key: {sorted(seen)}")
 
-    cases = []
-    combos = []
+    cases: list[dict] = []
+    combos: list[tuple[dict[str, object], dict[str, str]]] = []
     for combo in itertools.product(*[range(len(f.points)) for f in factors]):
         values: dict[str, object] = {}
         labels: dict[str, str] = {}
@@ -307,8 +312,8 @@ def _check_ranges(study: Study) -> None:
 
     file = str(study.file)
     base, _ = load_system_file(study.system_file)
-    specs: dict[str, object] = {}
-    descriptions: dict[tuple, object] = {}
+    specs: dict[str, SystemFile] = {}
+    descriptions: dict[tuple[str, str], ComponentDescription] = {}
     for case in study.cases:
         c = case["content"]
         key = json.dumps(c["swaps"], sort_keys=True)

@@ -76,7 +76,7 @@ def case_table(study, case: dict, result: dict) -> pa.Table:
     }
     rows = result.get("iterations") or [{}]
     per_iteration = {"iteration", *study.spec.study.metrics}
-    cols = {f.name: [] for f in sch}
+    cols: dict[str, list] = {f.name: [] for f in sch}
     for row in rows:
         for name in cols:
             cols[name].append(row.get(name) if name in per_iteration else base.get(name))

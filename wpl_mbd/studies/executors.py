@@ -7,6 +7,8 @@ exit code or the cluster's message; the other cases go on.
 
 from __future__ import annotations
 
+import contextlib
+import json
 import multiprocessing as mp
 import os
 import signal
@@ -105,12 +107,12 @@ class ProcessPerCase:
                     if ready is signals:
                         continue
                     assert isinstance(ready, Connection)
-                    proc, case = running.pop(ready)
+                    child, case = running.pop(ready)
                     try:
                         result = ready.recv()
                     except (EOFError, OSError):
-                        proc.join()
-                        code = proc.exitcode
+                        child.join()
+                        code = child.exitcode
                         how = (
                             f"signal {signal.Signals(-code).name}"
                             if code is not None and code < 0
@@ -120,7 +122,7 @@ class ProcessPerCase:
                         if signals is not None and signals.requested:  # perhaps killed by the same Ctrl-C
                             result = None
                     ready.close()
-                    proc.join()
+                    child.join()
                     checkpoint("case-result")
                     if result is not None:
                         on_done(case, result)
@@ -145,15 +147,60 @@ def _stop(procs) -> None:
             proc.join()
 
 
+#: What a client needs for a ``tls://`` scheduler, as Dask's config keys (``distributed.Security()``
+#: reads them; the key may be in the certificate's file): docs/studies.md, "On a cluster"
+TLS_CLIENT_KEYS = ("distributed.comm.tls.ca-file", "distributed.comm.tls.client.cert")
+TLS_CLIENT_KEY_FILE = "distributed.comm.tls.client.key"
+
+
+def flat_config(config: dict, prefix: str = "") -> dict:
+    """A nested Dask config mapping as dotted keys, for ``dask.config.set`` (which would replace a
+    whole nested section given as one value)."""
+    out = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flat_config(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def check_tls(address: str, where: str) -> None:
+    """A ``tls://`` address needs the CA and the client certificate in Dask's config (a Dask config
+    file given to --scheduler, Dask's own config files or DASK_* variables), each an existing file."""
+    if not address.startswith("tls://"):
+        return
+    import dask
+
+    from ..errors import ConfigError
+
+    for key in (*TLS_CLIENT_KEYS, TLS_CLIENT_KEY_FILE):
+        value = dask.config.get(key, None)
+        if value is None and key in TLS_CLIENT_KEYS:
+            raise ConfigError(
+                where,
+                key,
+                None,
+                f"a tls:// scheduler ({address}) needs the CA file and this client's certificate: set "
+                f"{', '.join(TLS_CLIENT_KEYS)} (and {TLS_CLIENT_KEY_FILE}) in the Dask config file given to "
+                "--scheduler, or as DASK_DISTRIBUTED__COMM__TLS__... variables (docs/studies.md)",
+            )
+        if value is not None and not Path(str(value)).is_file():
+            raise ConfigError(where, key, value, "no such file (a PEM file for the scheduler's TLS)")
+
+
 class DaskCluster:
-    """A Dask distributed cluster: ``local`` (a LocalCluster of ``workers``), ``tcp://host:port``,
-    a scheduler file (``.json``, from ``dask scheduler --scheduler-file``) or a Dask config file
-    (``.yaml``, with ``scheduler-address``)."""
+    """A Dask distributed cluster: ``local`` (a LocalCluster of ``workers``), ``tcp://host:port`` or
+    ``tls://host:port``, a scheduler file (``.json``, from ``dask scheduler --scheduler-file``) or a
+    Dask config file (``.yaml``, with ``scheduler-address``; its other settings, e.g.
+    ``distributed.comm.tls.*``, apply to the client for the run)."""
 
     def __init__(self, address: str, workers: int | None = None) -> None:
         from ..errors import ConfigError
 
         self.address, self.workers, self._cluster = address, workers, None
+        self._settings = contextlib.ExitStack()  # a Dask config file's settings, held for the run
         a = address
         if a.endswith((".json", ".yaml", ".yml")):
             if not Path(a).is_file():
@@ -169,13 +216,24 @@ class DaskCluster:
             )
 
     @staticmethod
-    def _config_address(path: str) -> str:
-        import yaml
+    def _config_of(path: str) -> dict:
+        """The Dask config file's settings (read as Dask reads its own files), or a one-line ConfigError."""
+        import dask
 
         from ..errors import ConfigError
 
-        config = yaml.safe_load(Path(path).read_text()) or {}
-        address = config.get("scheduler-address") if isinstance(config, dict) else None
+        try:
+            found = list(dask.config.collect_yaml([path]))
+        except ValueError as exc:  # Dask's message: malformed YAML, or not a mapping at the top
+            raise ConfigError(path, "--scheduler", path, str(exc).replace("\n", " ").strip()) from None
+        return (found[0] if found else None) or {}
+
+    @classmethod
+    def _config_address(cls, path: str) -> str:
+        from ..errors import ConfigError
+
+        config = cls._config_of(path)
+        address = config.get("scheduler-address")
         if not isinstance(address, str) or "://" not in address:
             raise ConfigError(
                 path, "scheduler-address", address, "the Dask config file must set scheduler-address to tcp://HOST:PORT"
@@ -198,9 +256,21 @@ class DaskCluster:
                 )
             return Client(self._cluster)
         if a.endswith(".json"):
+            try:
+                written = json.loads(Path(a).read_text()).get("address", "")
+            except (OSError, ValueError, AttributeError):
+                written = ""  # Dask says what is wrong with the file
+            if isinstance(written, str):
+                check_tls(written, a)
             return Client(scheduler_file=a)
         if a.endswith((".yaml", ".yml")):
-            return Client(self._config_address(a))
+            import dask
+
+            address = self._config_address(a)  # a mapping with scheduler-address, or a ConfigError
+            self._settings.enter_context(dask.config.set(flat_config(self._config_of(a))))  # Security() reads tls.*
+            check_tls(address, a)
+            return Client(address)
+        check_tls(a, "<command line>")
         return Client(a)
 
     def describe(self) -> str:
@@ -258,4 +328,5 @@ class DaskCluster:
             else:
                 client.close()
                 self._cluster.close()
+            self._settings.close()
             checkpoint("shutdown")

@@ -119,14 +119,23 @@ class Vary(Strict):
 
     @property
     def all_keys(self) -> tuple[str, ...]:
-        return self.keys if self.keys is not None else (self.key,)
+        if self.keys is not None:
+            return self.keys
+        assert self.key is not None  # _shape: exactly one of key and keys
+        return (self.key,)
 
     def points(self) -> list[tuple]:
         if self.grid is not None:
             return [(v,) for v in self.grid.values()]
-        if self.keys is not None:
-            return [tuple(p) for p in self.values]
-        return [(v,) for v in self.values]
+        assert self.values is not None  # _shape: exactly one of values and grid
+        points: list[tuple] = []
+        for v in self.values:
+            if self.keys is not None:
+                assert isinstance(v, tuple)  # _shape: with keys, every value is a point
+                points.append(v)
+            else:
+                points.append((v,))
+        return points
 
 
 class SampleParam(Strict):
@@ -151,6 +160,12 @@ class SampleParam(Strict):
                 raise ValueError(f"log-uniform needs low > 0, got {self.low}")
         return self
 
+    def arguments(self) -> tuple[float, float]:
+        """(low, high), or (mean, std) for 'normal': the pair the validator requires."""
+        a, b = (self.mean, self.std) if self.distribution == "normal" else (self.low, self.high)
+        assert a is not None and b is not None  # _params
+        return a, b
+
 
 class Sample(Strict):
     """``count`` joint random draws of ``parameters`` (numpy default_rng(seed))."""
@@ -165,12 +180,13 @@ class Sample(Strict):
         rng = np.random.default_rng(self.seed)
         cols = []
         for p in self.parameters:
+            a, b = p.arguments()
             if p.distribution == "uniform":
-                cols.append(rng.uniform(p.low, p.high, self.count))
+                cols.append(rng.uniform(a, b, self.count))
             elif p.distribution == "log-uniform":
-                cols.append(np.exp(rng.uniform(math.log(p.low), math.log(p.high), self.count)))
+                cols.append(np.exp(rng.uniform(math.log(a), math.log(b), self.count)))
             else:
-                cols.append(rng.normal(p.mean, p.std, self.count))
+                cols.append(rng.normal(a, b, self.count))
         return [tuple(float(c[i]) for c in cols) for i in range(self.count)]
 
 
@@ -206,7 +222,8 @@ class SwapOption(Strict):
         return self
 
     def dropped(self) -> tuple[tuple[str, str], ...]:
-        return tuple(tuple(p.strip() for p in t.split("->")) for t in self.drop_connections)
+        pairs = (t.partition("->") for t in self.drop_connections)  # _shape: each is "from -> to"
+        return tuple((src.strip(), dst.strip()) for src, _, dst in pairs)
 
 
 class Repetitions(Strict):

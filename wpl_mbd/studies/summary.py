@@ -69,9 +69,10 @@ def prediction_rows(study: Study, cases: list[dict]) -> list[dict]:
             c = {**c, "analysis_stiffness_N_per_m": k, "analysis_rho": ilc_contraction(c["analysis_lambda_m_per_N"], k)}
         e = [r.get("mean_path_error_m") for r in c["rows"]]
         e1 = e[0] if e and e[0] is not None else None
-        tol = study.spec.analysis.path_error_tolerance_m or c.get("path_error_tolerance_m")
-        if study.spec.analysis.path_error_tolerance_m is not None and crit == "mean_path_error" and None not in e:
-            c = {**c, "converged_at_mean_path_error": iterations_to_converge(c["rows"], crit, tol)}
+        study_tol = study.spec.analysis.path_error_tolerance_m  # > 0 when given
+        tol = study_tol if study_tol is not None else c.get("path_error_tolerance_m")
+        if study_tol is not None and crit == "mean_path_error" and None not in e:
+            c = {**c, "converged_at_mean_path_error": iterations_to_converge(c["rows"], crit, study_tol)}
         pred = predicted_converged_at(c["analysis_rho"], e1, tol)
         n = c["iterations_run"]
         predicted = pred is not None and pred <= n
@@ -231,11 +232,11 @@ def compare_table(study: Study, cases: list[dict]) -> list[str]:
     for g, row in groups.items():
         cells = []
         for v in cols:
-            c = row.get(v)
+            case = row.get(v)
             cells.append(
                 "-"
-                if c is None
-                else f"{_fmt(c['converged_at_force_function_zero'])} / {_fmt(c['converged_at_mean_path_error'])}"
+                if case is None
+                else f"{_fmt(case['converged_at_force_function_zero'])} / {_fmt(case['converged_at_mean_path_error'])}"
             )
         lines.append("| " + " | ".join(_fmt(x) for x in g) + " | " + " | ".join(cells) + " |")
     return lines
@@ -263,7 +264,7 @@ def figure_per_key(study: Study, cases: list[dict], key: str, path: Path) -> Pat
         (f"final_{m}", f"final {m}") for m in ("mean_path_error_m", "max_force_N", "mean_force_N") if m in metrics
     ]
     ok = [c for c in cases if c["status"] == "ok"]
-    xs_raw = [c.get(key) for c in ok]
+    xs_raw: list = [c.get(key) for c in ok]  # numbers (``numeric``) or categories
     numeric = _numeric(xs_raw)
     cats = sorted({str(x) for x in xs_raw}) if not numeric else []
     fig = Figure(figsize=(3.4 * len(panels), 3.2))
@@ -355,7 +356,9 @@ def figure_repetitions(study: Study, cases: list[dict], path: Path) -> Path:
 
     keys = _factor_keys(study)
     label_cols = ["label:" + ",".join(f.keys) for f in study.factors if f.labels is not None]
-    metrics = [m for m in ("mean_path_error_m", "max_force_N", "force_function") if m in study.spec.study.metrics]
+    metrics: list[str] = [
+        m for m in ("mean_path_error_m", "max_force_N", "force_function") if m in study.spec.study.metrics
+    ]
     metrics = metrics or list(study.spec.study.metrics[:3])
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for c in cases:
