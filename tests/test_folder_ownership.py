@@ -554,3 +554,27 @@ def test_random_commands_kills_and_user_files_in_shared_folders_lose_no_user_fil
             # ... and the folder reads back
             assert main(["report", str(f)]) == 0, (ops, capsys.readouterr().err)
             capsys.readouterr()
+
+
+def test_a_study_run_from_python_then_summarized_lists_every_file(tmp_path):
+    """docs/studies.md's Python route (run_study, then write_summary outside any claim): every file is
+    listed, so the same study resumes and --overwrite can clear it."""
+    from wpl_mbd.studies.cases import expand
+    from wpl_mbd.studies.summary import write_summary
+    from wpl_mbd.studies.sweep import run_study
+
+    spec = write_study(
+        tmp_path,
+        '[[vary]]\nkey = "human.stiffness_N_per_m"\nvalues = [5.0, 10.0]\n'
+        '[[vary]]\nkey = "scenario.ilc.learning_rate_m_per_N"\nvalues = [0.01, 0.02]\n',
+        iterations=1,
+    )
+    study = expand(spec)
+    out = tmp_path / "out"
+    run_study(study, out, workers=1, progress=False)
+    write_summary(study, out)
+    figures = {p.name for p in (out / "figures").iterdir()}
+    assert {"vs-human_stiffness_N_per_m.png", "vs-scenario_ilc_learning_rate_m_per_N.png"} <= figures
+    assert _files(out) <= _listed(out)
+    assert run_study(study, out, workers=1, progress=False).skipped == 4  # resumed
+    assert _files(out) <= _listed(out)

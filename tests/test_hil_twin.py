@@ -350,7 +350,7 @@ def test_ctrl_c_stops_the_robot_first_then_saves(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=SESSION_PACES * module_pace())
-    assert proc.returncode == 1 and "interrupted (KeyboardInterrupt): robots stopped" in err
+    assert proc.returncode == 1 and "interrupted (KeyboardInterrupt): robots stopped" in err, (proc.returncode, err)
     data = read_log(log)
     assert data["complete"]  # closed properly after the stop
     assert data["events"][-1]["kind"] == "interrupted" and data["events"][-1]["last_sent"] == {"robot": "stop"}

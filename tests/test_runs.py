@@ -294,9 +294,12 @@ def test_a_file_size_limit_mid_run_fails_the_run_with_its_record_whole(tmp_path,
     proc = _start(models_dir() / "paper-sim.toml", out, preexec_fn=small_files)
     _, stderr = proc.communicate(timeout=200 * pace)
     assert proc.returncode == 1 and "Traceback" not in stderr
-    assert "cannot write" in stderr and "File too large" in stderr
+    (line,) = stderr.strip().splitlines()  # one line, naming the file that hit the limit: the time series
+    assert f"cannot write {out / 'timeseries-proposed.csv'}" in line and "File too large" in line
+    assert "run.json" not in line
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["status"] == "failed" and "File too large" in manifest["error"]
+    assert {p.name for p in out.iterdir() if p.name != ".wpl-mbd.lock"} <= set(manifest["files"])
     columns, rows = read_timeseries(out / "timeseries-proposed.csv")
     assert (out / "timeseries-proposed.csv").stat().st_size <= limit
     ref, _ = _reference(models_dir() / "paper-sim.toml", 8)

@@ -9,6 +9,14 @@ from ``model.toml`` (:mod:`wpl_mbd.fmu_declaration`), compiles the files of
 ``werror=True`` makes them errors) and zips it with the model description and every source (the
 generated ones and the FMI 2.0 headers included) under ``sources/``, so other tools can recompile
 the FMU. Output: ``fmus/build/<model>.fmu`` (git-ignored, rebuilt when a source is newer).
+
+A shared install whose ``fmus/build`` the user cannot write (a read-only or root-owned checkout)
+still runs: up-to-date FMUs there are used as they are, and the others are built into the user's
+own folder (:func:`user_build_dir`: ``$XDG_CACHE_HOME/wpl-mbd/fmus-build``, else
+``~/.cache/wpl-mbd/fmus-build``), created with mode 0700 and checked before use like the FMU cache
+(a folder of the user's, not a link, no access for group or others, inside folders only the user
+or root can change). When that is not possible either the error names both folders and the way
+out (``wpl-mbd build-fmus --out DIR``).
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ import contextlib
 import os
 import shlex
 import shutil
+import stat
 import subprocess
 import tempfile
 import warnings
@@ -121,6 +130,84 @@ def _lock(directory: Path):
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def user_build_dir() -> Path:
+    """The per-user build folder: ``$XDG_CACHE_HOME/wpl-mbd/fmus-build`` (an absolute XDG_CACHE_HOME), else
+    ``~/.cache/wpl-mbd/fmus-build`` (not created here)."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):
+        return Path(xdg) / "wpl-mbd" / "fmus-build"
+    try:
+        home = Path.home()
+    except RuntimeError:
+        home = Path()
+    if not home.is_absolute():
+        raise BuildError(
+            f"{BUILD_DIR} is not writable and there is no home folder for a build folder of your own; "
+            "set XDG_CACHE_HOME, or build them with `wpl-mbd build-fmus --out DIR`"
+        )
+    return home / ".cache" / "wpl-mbd" / "fmus-build"
+
+
+def writable(folder: Path) -> bool:
+    """True when a file can be created in ``folder`` (made first if missing): a real write, not the mode
+    bits (root writes through those; a read-only file system stops it)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-probe-")
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(probe)
+    return True
+
+
+def _private_problem(folder: Path) -> str | None:
+    """Why ``folder`` (which exists) is not a safe private build folder, or None."""
+    euid = os.geteuid()
+    st = os.lstat(folder)
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symbolic link"
+    if not stat.S_ISDIR(st.st_mode):
+        return "is not a folder"
+    if st.st_uid != euid:
+        return f"is owned by uid {st.st_uid}, not by you (uid {euid})"
+    if st.st_mode & 0o077:
+        return f"has mode {stat.S_IMODE(st.st_mode):#o}, open to group or others"
+    here = Path(os.path.realpath(folder.parent))
+    for p in (here, *here.parents):
+        pst = os.stat(p)
+        if pst.st_uid not in (0, euid):
+            return f"is inside {p}, owned by uid {pst.st_uid}, who could replace it"
+        if pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX:
+            return f"is inside {p}, writable by group or others (mode {stat.S_IMODE(pst.st_mode):#o}, no sticky bit)"
+    return None
+
+
+def default_build_dir() -> Path:
+    """``fmus/build`` when it can be written, else :func:`user_build_dir` (created 0700 and checked);
+    BuildError (one line, both folders and the way out) when neither can be used."""
+    if writable(BUILD_DIR):
+        return BUILD_DIR
+    folder = user_build_dir()
+    way_out = "or build them with `wpl-mbd build-fmus --out DIR` and name DIR/<model>.fmu in the system file"
+    try:
+        missing = [p for p in (folder, *folder.parents) if not os.path.lexists(p)]
+        for p in reversed(missing):
+            os.mkdir(p, 0o700)
+            os.chmod(p, 0o700)  # whatever the umask
+        problem = _private_problem(folder)
+    except OSError as e:
+        problem = f"cannot be created or read: {e.strerror or e}"
+    if problem is None and not writable(folder):
+        problem = "is not writable"
+    if problem is not None:
+        raise BuildError(
+            f"cannot build FMUs: {BUILD_DIR} is not writable and your build folder {folder} {problem}; "
+            f"allowed: a folder of your own with mode 0700 (set XDG_CACHE_HOME to move it), {way_out}"
+        )
+    return folder
 
 
 def _build_one(name: str, out_dir: Path, werror: bool = False) -> Path:

@@ -18,15 +18,20 @@ The new model builds, validates, runs and is tested before its physics is change
 from __future__ import annotations
 
 import importlib
+import keyword
 import re
 import shutil
 from pathlib import Path
 
+from .config.values import MAX_IDENTIFIER
 from .errors import WplError
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("fmu", "python")
-_NAME = re.compile(r"[a-z][a-z0-9_]*$")
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
+#: The longest NAME: it becomes file names (``tests/test_NAME.py``), a C and Python identifier and a
+#: component's columns; the same bound as component and port names (``config.values.MAX_IDENTIFIER``).
+MAX_NAME = MAX_IDENTIFIER
 _REGISTRY_MARK = "    # new-model adds Python models above this line\n"
 
 
@@ -43,9 +48,13 @@ def _check(name: str, source: str, kind: str, root: Path) -> None:
 
     if kind not in KINDS:
         raise ScaffoldError(f"--kind = {kind!r}: must be one of {KINDS}")
-    if not _NAME.match(name):
+    if not _NAME.fullmatch(name) or len(name) > MAX_NAME or keyword.iskeyword(name):
+        long = f" ({len(name)} characters)" if len(name) > MAX_NAME else ""
+        keyword_ = " (a Python keyword)" if keyword.iskeyword(name) else ""
+        shown = repr(name) if len(name) <= 2 * MAX_NAME else f"{name[:MAX_NAME]!r}..."
         raise ScaffoldError(
-            f"NAME = {name!r}: must be a lower-case identifier (letters, digits, _), e.g. saturating_spring"
+            f"NAME = {shown}{long}{keyword_}: must be a lower-case identifier (a letter, then letters, digits, _; "
+            f"at most {MAX_NAME} characters, not a Python keyword), e.g. saturating_spring"
         )
     known = registry.models(kind)
     if source not in known:

@@ -4,10 +4,18 @@ Values are taken as written: no string, boolean or float is converted into a num
 or integer (``"0.01"``, ``true`` and ``8.0`` are refused where a number, a boolean or an
 integer is expected; a TOML integer is a valid float). Floats must be finite unless a field
 says otherwise (``Field(allow_inf_nan=True)``).
+
+Files are UTF-8 (TOML 1.0); a UTF-8 byte order mark at the start, which Windows editors often
+write, is skipped. Arrays, inline tables and table headers nest at most :data:`MAX_NESTING`
+levels deep. An unknown key or table is named with the closest allowed one, if any (``[planer]``:
+did you mean ``[planner]``?).
 """
 
 from __future__ import annotations
 
+import difflib
+import json
+import re
 import tomllib
 import typing
 from pathlib import Path
@@ -19,6 +27,23 @@ from pydantic import Strict as StrictType
 from ..errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
+
+#: The deepest nesting of arrays and inline tables (and table headers) a TOML file may have.
+MAX_NESTING = 100
+_BOM = "\ufeff"
+#: The tokens of the nesting count: strings (multi-line ones first) and comments, whose brackets do
+#: not count, the brackets, and runs of anything else.
+_TOKENS = re.compile(
+    r'"""(?:[^\\]|\\.)*?"""(?!")'  # multi-line basic string (it may end in up to 5 quotes)
+    r"|'''.*?'''(?!')"  # multi-line literal string
+    r'|"(?:[^"\\\n]|\\.)*"'  # basic string
+    r"|'[^'\n]*'"  # literal string
+    r"|#[^\n]*"  # comment
+    r"|[\[\]{}]"
+    r"|[^\"'#\[\]{}]+|.",
+    re.S,
+)
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 #: Strict leaf types for the items of arrays (``Annotated[tuple[Float, ...], Array]``).
 Float = Annotated[float, StrictType()]
@@ -62,7 +87,7 @@ def read_text(path: Path, what: str = "file") -> str:
     except OSError as exc:
         raise ConfigError(str(path), "<file>", None, f"cannot read the {what}: {exc.strerror or exc}") from None
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8").removeprefix(_BOM)  # a byte order mark (Windows editors) is not content
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise ConfigError(
@@ -74,22 +99,45 @@ def read_text(path: Path, what: str = "file") -> str:
         ) from None
 
 
+def nesting(text: str) -> tuple[int, int]:
+    """(deepest nesting of brackets [ ] and braces { } outside strings and comments, its line) of TOML text."""
+    if text.count("[") + text.count("{") <= MAX_NESTING:  # cannot be deeper: no scan
+        return 0, 0
+    depth = deepest = line = lines = 0
+    for token in _TOKENS.finditer(text):
+        t = token.group()
+        if t in ("[", "{"):
+            depth += 1
+            if depth > deepest:
+                deepest, line = depth, lines
+        elif t in ("]", "}"):
+            depth = max(depth - 1, 0)
+        lines += t.count("\n")
+    return deepest, line + 1
+
+
+def _too_deep(path: Path, depth: int | None, line: int) -> ConfigError:
+    where = f" {depth} levels deep at line {line}" if depth else f" more than {MAX_NESTING} levels deep"
+    return ConfigError(
+        str(path),
+        "<syntax>",
+        None,
+        f"nests arrays or tables{where}; at most {MAX_NESTING} levels are allowed",
+    )
+
+
 def read_toml(path: Path, what: str = "TOML file") -> dict:
-    """The parsed TOML of ``path`` (see :func:`read_text` for the file errors)."""
+    """The parsed TOML of ``path`` (see :func:`read_text` for the file errors; at most :data:`MAX_NESTING` levels)."""
     text = read_text(path, what)
+    depth, line = nesting(text)
+    if depth > MAX_NESTING:
+        raise _too_deep(path, depth, line)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "<syntax>", None, f"not valid TOML: {exc}") from None
-
-
-def _lookup(data: dict, loc: tuple):
-    for part in loc:
-        try:
-            data = data[part]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return data
+    except RecursionError:  # deeper than the scan saw (it should not be): the same line
+        raise _too_deep(path, None, 0) from None
 
 
 def _model_of(annotation) -> type[BaseModel] | None:
@@ -141,22 +189,76 @@ def _type_message(kind: str, value: object) -> str | None:
     return None
 
 
+def did_you_mean(word: str, choices) -> str:
+    """``"; did you mean X?"`` for the closest of ``choices`` to ``word`` (difflib), or "" when none is close."""
+    close = difflib.get_close_matches(word, [c for c in choices if c != word], n=1, cutoff=0.6)
+    return f"; did you mean {close[0]}?" if close else ""
+
+
+def dotted(path) -> str:
+    """A key path as written in TOML: ``a.b."c,d".0`` (a part that is not a bare key is quoted)."""
+    return ".".join(str(p) if not isinstance(p, str) or _BARE_KEY.fullmatch(p) else json.dumps(p) for p in path)
+
+
+def _data_path(data: dict, loc: tuple) -> tuple[tuple, object]:
+    """``loc``'s path in ``data`` without the tags pydantic adds for union members (``bool``, ``tuple[...]``),
+    and the value there (None where there is none: a missing key)."""
+    path: list = []
+    node: object = data
+    for i, part in enumerate(loc):
+        if isinstance(node, dict) and isinstance(part, str) and part in node:
+            node = node[part]
+        elif isinstance(node, (list, tuple)) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        elif isinstance(node, dict) and i == len(loc) - 1:  # a missing key
+            node = None
+        else:
+            continue  # a union member's tag
+        path.append(part)
+    return tuple(path), node
+
+
+def _primary(errors: list, data: dict) -> dict:
+    """The error to report: the first, unless an unknown key is a misspelling of a missing one (then that
+    unknown key), and of a union's errors for one value the non-finite one (nan is not 'not a boolean')."""
+    missing = {tuple(e["loc"]) for e in errors if e["type"] == "missing"}
+    for e in errors:
+        loc = tuple(e["loc"])
+        if e["type"] == "extra_forbidden" and loc and isinstance(loc[-1], str):
+            siblings = [m[-1] for m in missing if m[:-1] == loc[:-1] and isinstance(m[-1], str)]
+            if difflib.get_close_matches(loc[-1], siblings, n=1, cutoff=0.6):
+                return e
+    first = errors[0]
+    path = _data_path(data, tuple(first["loc"]))[0]
+    same = [e for e in errors if _data_path(data, tuple(e["loc"]))[0] == path]
+    return next((e for e in same if e["type"] == "finite_number"), first)
+
+
 def validate(model: type[M], data: dict, file: str) -> M:
     """``model`` from ``data``; the first problem becomes a ConfigError."""
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors(include_url=False)[0]
-        loc = tuple(p for p in err["loc"] if p != "__root__")
-        key = ".".join(str(p) for p in loc) or "<top level>"
+        err = _primary(exc.errors(include_url=False), data)
+        raw = tuple(p for p in err["loc"] if p != "__root__")
+        loc, found = _data_path(data, raw)
+        key = dotted(loc) or "<top level>"
         kind, msg = err["type"], err["msg"]
         if kind == "missing":
             raise ConfigError(file, key, None, "missing: this key is required (every parameter is explicit)") from None
         if kind == "extra_forbidden":
-            section = _section_model(model, loc[:-1])
+            section = _section_model(model, raw[:-1])
             allowed = sorted(f.alias or n for n, f in section.model_fields.items()) if section else []
-            raise ConfigError(file, key, err.get("input"), f"unknown key; allowed keys here: {allowed}") from None
-        value = _lookup(data, loc) if loc else err.get("input")
+            hint = did_you_mean(str(loc[-1]), allowed) if loc else ""
+            value = err.get("input")
+            if isinstance(value, dict) or (
+                isinstance(value, list) and value and all(isinstance(v, dict) for v in value)
+            ):
+                table = f"[{key}]" if isinstance(value, dict) else f"[[{key}]]"
+                hint = hint.replace("mean ", "mean [", 1).replace("?", "]?") if isinstance(value, dict) else hint
+                raise ConfigError(file, table, None, f"unknown table; allowed here: {allowed}{hint}") from None
+            raise ConfigError(file, key, value, f"unknown key; allowed keys here: {allowed}{hint}") from None
+        value = found if loc else err.get("input")
         if value is None and loc:
             value = err.get("input")
         if isinstance(value, dict) and kind == "value_error":  # a check across a section's keys: the message names them

@@ -10,6 +10,10 @@ algebraic loop with the value of the previous communication point, and ``convers
 ``round``, ``floor``, ``ceil``, ``truncate``, ``nonzero``) to connect a Real output to an
 Integer or Boolean input (or Integer to Boolean), which is refused without one.
 
+Component names and the ports a connection names follow one rule (``config.values.IDENTIFIER``:
+a letter or ``_``, then letters, digits, ``_`` or ``-``, at most 64 characters): they name the
+record's columns (``component.port``).
+
 Values are typed as written (``config.loading``). Relative paths resolve against the system
 file, always: ``system.scenario``, an FMU ``model`` and every parameter named ``*_path``
 (e.g. the DART Sawyer's ``urdf_path``).
@@ -31,7 +35,7 @@ from pydantic import AfterValidator, ConfigDict, Field, field_validator, model_v
 from ..errors import ConfigError
 from .files import WHAT, peek_kind, read_kind
 from .loading import Array, Str, Strict, validate
-from .values import check_name, check_value_type
+from .values import IDENTIFIER, check_identifier, check_name, check_value_type
 
 
 def _scalar(value: Any) -> Any:
@@ -114,12 +118,14 @@ class ConnectionCfg(Strict):
         comp, dot, port = value.partition(".")
         if not (comp and dot and port):
             raise ValueError(f"'{value}' must be 'component.port'")
+        check_identifier("component", comp.replace("{axis}", "x"), comp)
+        check_identifier("port", port.replace("{axis}", "x"), port)
         return value
 
     @field_validator("axes")
     @classmethod
     def _distinct(cls, value: tuple) -> tuple:
-        if len(set(value)) != len(value) or not all(a and a.isidentifier() for a in value):
+        if len(set(value)) != len(value) or not all(IDENTIFIER.fullmatch(a) for a in value):
             raise ValueError(f"axes {list(value)} must be distinct non-empty names (e.g. ['x', 'y'])")
         return value
 
@@ -135,6 +141,13 @@ class SystemFile(Strict):
     connections: list[ConnectionCfg]
     # overrides for ``wpl-mbd analyze`` (checked by wpl_mbd.analysis.from_system_file)
     analysis: dict[str, ParamValue | list[float]] = Field(default_factory=dict)
+
+    @field_validator("components", mode="before")
+    @classmethod
+    def _names(cls, value):
+        for name in value if isinstance(value, dict) else ():
+            check_identifier("component name", name)
+        return value
 
     @field_validator("components")
     @classmethod

@@ -3,7 +3,7 @@
 ``check_scalar`` is the one rule for a scalar (scenario keys use the same rules through the
 pydantic models of ``config``); ``check_parameter`` applies it to a component parameter of a
 system file, typed by the component's declared port; ``check_name`` keeps a name that becomes
-a folder under ``results/`` inside it.
+a folder under ``results/`` inside it; ``check_identifier`` is the rule for component and port names.
 """
 
 from __future__ import annotations
@@ -25,6 +25,15 @@ PORT_KINDS = {
     "String": "string",
 }
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+ -]*")
+#: Component and port names (system files): a letter or '_', then letters, digits, '_' or '-' (a TOML bare
+#: key, so ``[components.NAME]`` needs no quotes), at most :data:`MAX_IDENTIFIER` characters. They name the
+#: recorded columns (``component.port``) and the connections.
+IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*")
+MAX_IDENTIFIER = 64
+IDENTIFIER_RULE = (
+    f"a letter or '_', then letters, digits, '_' or '-', at most {MAX_IDENTIFIER} characters"
+    " (it names columns component.port of the record)"
+)
 
 
 def check_scalar(
@@ -128,6 +137,15 @@ def check_name(value: str) -> str:
             "must be a plain name (letters, digits, spaces, '-', '_', '.', '+'; no path separator, "
             "no '..', not starting with '.' or '-'): it names the output folder results/<name>"
         )
+    return value
+
+
+def check_identifier(what: str, value: str, shown: str | None = None) -> str:
+    """``value`` if it is a component or port name by :data:`IDENTIFIER`, else a ValueError naming ``what``
+    and ``shown`` (default ``value``: e.g. the name as written, with its ``{axis}``)."""
+    if not isinstance(value, str) or not IDENTIFIER.fullmatch(value) or len(value) > MAX_IDENTIFIER:
+        long = f" ({len(value)} characters)" if isinstance(value, str) and len(value) > MAX_IDENTIFIER else ""
+        raise ValueError(f"{what} {value if shown is None else shown!r}{long} is not a name: {IDENTIFIER_RULE}")
     return value
 
 

@@ -12,7 +12,10 @@ hash, versions, status ``running`` / ``finished`` / ``interrupted`` / ``failed``
         session.method_done(run)
         metrics = session.close(run.error)           # results + final status; interrupts deferred
 
-``RunFolder`` (:mod:`.folder`) checks and locks a folder; ``interrupts_as_exceptions`` /
+``RunFolder`` (:mod:`.folder`) checks and locks a folder, lists in run.json every file the run writes
+before it is written (``files``: what ``--overwrite`` may remove, and all it may remove), and keeps a
+reserve of disk space for the results; ``claimed_run`` is a command's run into a folder start to end,
+``RunFile`` one output file (``export-ssp``); ``interrupts_as_exceptions`` /
 ``deferred_interrupts`` (:mod:`.signals`) handle SIGINT and SIGTERM. Nothing here imports
 ``wpl_mbd.report`` (docs/architecture.md, "Layers").
 """

@@ -158,7 +158,8 @@ class Manifest:
     def own(self, names: Iterable[str]) -> None:
         """List ``names`` (relative to the folder) as the run's; run.json is rewritten when one is new."""
         files = self.files
-        new = [n for n in _unique(names) if n not in set(files)]
+        known = set(files)
+        new = [n for n in _unique(names) if n not in known]
         if new:
             files.extend(new)
             self.save()
@@ -176,10 +177,10 @@ class Manifest:
         self.save()
 
     def finish(self, error: str | None) -> None:
-        """Set the final status from the run's error (None: finished); ``files`` keeps those still there
-        (the run removes its ``.unflushed`` files when it ends)."""
+        """Set the final status from the run's error (None: finished); the ``.unflushed`` files the run
+        removed as it ended are no longer listed."""
         folder = self.path.parent
-        self.data["files"] = [f for f in self.files if f == MANIFEST or f.endswith("/") or (folder / f).exists()]
+        self.data["files"] = [f for f in self.files if not f.endswith(".unflushed") or (folder / f).exists()]
         self.data.update(status=status_of(error), error=error, ended_utc=_now())
         self.save()
 

@@ -94,6 +94,25 @@ class Vary(Strict):
     grid: Grid | None = None
     labels: Annotated[tuple[str, ...], Array] | None = None  # names of the values/points (figures and tables)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _finite(cls, data):
+        """inf or nan in ``values``: named with the key it is for (a value may be of any type, so the
+        types' own messages would say 'must be true or false')."""
+        values = data.get("values") if isinstance(data, dict) else None
+        for i, v in enumerate(values if isinstance(values, list) else ()):
+            for j, x in enumerate(v if isinstance(v, list) else [v]):
+                if isinstance(x, float) and not math.isfinite(x):
+                    keys = data.get("keys")
+                    key = (
+                        keys[j] if isinstance(v, list) and isinstance(keys, list) and j < len(keys) else data.get("key")
+                    )
+                    at = f"values.{i}.{j}" if isinstance(v, list) else f"values.{i}"
+                    raise ValueError(
+                        f"{at} = {x!r} (a value of {key}): not a finite number; inf and nan are not allowed"
+                    )
+        return data
+
     @model_validator(mode="after")
     def _shape(self):
         if (self.key is None) == (self.keys is None):

@@ -98,8 +98,12 @@ def _run(
 
 # ---------------------------------------------------------------------- the study's folder
 def study_files(study: Study) -> list[str]:
-    """The files a sweep of ``study`` may write (its summary's figures are listed as they are written)."""
+    """The files a sweep of ``study`` may write, listed in run.json when it starts: its dataset's, and the
+    summary's (``summary.write_summary``: also when it runs after ``run_study``, outside the claim)."""
     names = ["study.json", "log.txt", "summary.md"]
+    keys = [k for f in study.factors for k in f.keys]
+    names += ["figures/vs-" + k.replace(".", "_").replace(":", "_") + ".png" for k in keys]
+    names += ["figures/vs-lambda_K.png", "figures/analysis-map.png", "figures/repetitions.png"]
     names += [f"cases/case-{c['case_id']}.parquet" for c in study.cases]
     if study.spec.study.timeseries:
         names += [f"timeseries/case-{c['case_id']}.parquet" for c in study.cases]
