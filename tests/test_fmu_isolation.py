@@ -109,7 +109,7 @@ def test_without_isolation_a_crash_kills_the_run_but_the_folder_keeps_every_samp
     assert len(rows) == before
     np.testing.assert_allclose(rows[:, 1], _expected_y(len(rows), h), rtol=0, atol=1e-9)
     assert (out / "timeseries.csv.unflushed").is_file()
-    assert main(["report", str(out)]) == 0  # an FMU-only run: the time series is its result
+    assert main(["report", str(out)]) == 3  # unfinished (crashed); an FMU-only run: the time series is its result
     assert not (out / "timeseries.csv.unflushed").exists()  # report moved those rows into the CSV
     lines = (out / "timeseries.csv").read_text().splitlines()
     assert len(lines) == 1 + before and lines[-1].startswith("6,")

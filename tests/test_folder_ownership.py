@@ -193,7 +193,7 @@ def test_the_manifest_lists_every_file_of_a_finished_and_of_a_killed_run(tmp_pat
     assert json.loads((out / "run.json").read_text())["status"] == "running"
     assert {"run.json", "timeseries-proposed.csv", "iterations-proposed.jsonl"} <= _files(out)
     assert _files(out) <= listed and "timeseries-proposed.csv.unflushed" in listed  # listed before written
-    assert main(["report", str(out)]) == 0  # what report writes is listed too
+    assert main(["report", str(out)]) == 3  # (unfinished) what report writes is listed too
     assert {"metrics.json", "fig4-paths.png", "fig5a-force-function.png"} <= _files(out) <= _listed(out)
     (out / "notes.txt").write_text("mine")
     assert main(["simulate", str(long), "--method", "adam", "--out", str(out), "--iterations", "1", "--overwrite"]) == 2
@@ -515,7 +515,7 @@ def test_random_commands_kills_and_user_files_in_shared_folders_lose_no_user_fil
                 assert rc == 2 and ("not its run's" in err or "not a wpl-mbd run's" in err), err
         elif kind == "report":
             if (folder / "run.json").is_file():
-                assert main(["report", str(folder)]) == 0, capsys.readouterr().err
+                assert main(["report", str(folder)]) in (0, 1, 3), capsys.readouterr().err
         elif kind == "user":
             path = folder / op[2]
             if path.exists() or (folder / "run.json").is_file() and op[2] in _listed(folder):
@@ -552,7 +552,7 @@ def test_random_commands_kills_and_user_files_in_shared_folders_lose_no_user_fil
             listed = Ownership(_listed(f))
             assert all(f / name in user or listed(name) for name in _files(f)), (ops, _files(f))
             # ... and the folder reads back
-            assert main(["report", str(f)]) == 0, (ops, capsys.readouterr().err)
+            assert main(["report", str(f)]) in (0, 1, 3), (ops, capsys.readouterr().err)  # 3: a killed run's
             capsys.readouterr()
 
 

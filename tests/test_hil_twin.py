@@ -24,6 +24,7 @@ from wpl_mbd.assembly.from_system_file import BuiltSystem
 from wpl_mbd.config.scenario import load_scenario, models_dir
 from wpl_mbd.config.system_file import load_system_file
 from wpl_mbd.hil import ros_messages as M
+from wpl_mbd.hil import sawyer_component
 from wpl_mbd.hil.bench import load_bench, run_bench
 from wpl_mbd.hil.log import read_log
 from wpl_mbd.hil.sawyer_twin import STATE_RATE_HZ, SawyerTwin
@@ -43,9 +44,9 @@ def module_pace() -> float:
 def relaxed() -> dict:
     """A loaded machine (CI, or 8 developers on 2 cores) holds a process off the CPU for 100 ms and
     more; the dry runs here test learning and the stop path, so their stale limits are relaxed to
-    0.5 s, or twice the measured pace when that is longer (the stale checks' own tests:
-    tests/test_hil_ft300.py, test_hil_safety.py)."""
-    limit = max(0.5, 2.0 * module_pace())
+    0.5 s, or twice the measured pace when that is longer, up to the robot's declared maximum of
+    1 s (the stale checks' own tests: tests/test_hil_ft300.py, test_hil_safety.py)."""
+    limit = min(sawyer_component.PARAMETERS["state_limit_s"][3], max(0.5, 2.0 * module_pace()))
     return {"sensor.stale_after_s": limit, "robot.state_limit_s": limit}
 
 

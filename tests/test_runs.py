@@ -123,7 +123,7 @@ def test_interrupt_keeps_the_whole_record_and_report_rebuilds_the_same_metrics(
     assert (out / "fig4-paths.png").read_bytes()[:4] == b"\x89PNG"
     (out / "metrics.json").unlink()
     (out / "fig4-paths.png").unlink()
-    assert main(["report", str(out)]) == 0
+    assert main(["report", str(out)]) == 1  # the run stopped early: report exits as the run did
     assert json.loads((out / "metrics.json").read_text()) == written
     assert (out / "fig4-paths.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -141,7 +141,7 @@ def test_sigkill_leaves_a_readable_record_that_report_marks_unfinished(long_scen
     assert len(manifest["config_sha256"]) == 64 and manifest["versions"]["numpy"] == np.__version__
     assert not (out / "metrics.json").exists()
     k, expected = _check_record_against_reference(out, long_scenario)
-    assert main(["report", str(out)]) == 0
+    assert main(["report", str(out)]) == 3  # rebuilt, and unfinished
     assert "unfinished run" in capsys.readouterr().err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["run"]["status"] == "running" and metrics["run"]["unfinished"] is True

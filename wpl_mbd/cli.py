@@ -23,8 +23,9 @@ def _scenario(args):
     return scenario
 
 
-def _report(metrics: dict, out: Path) -> int:
-    failed = {m: v["error"] for m, v in metrics.items() if v.get("error")}
+def _report(metrics: dict, out: Path, errors: dict | None = None) -> int:
+    """Print each method's verdict; 1 when one stopped early (its error printed, of those in ``errors``)."""
+    failed = {m: v["error"] for m, v in (metrics if errors is None else errors).items() if v.get("error")}
     for name, m in metrics.items():
         rows = m["iterations"]
         last = rows[-1] if rows else None
@@ -169,34 +170,57 @@ def _simulate_system(args) -> int:
     return _report(metrics, out)
 
 
-def cmd_report(args) -> int:
-    from .report.results import rebuild
-    from .runs import Manifest, RunFolder
+UNFINISHED = 3  # report's exit status for a run whose process ended while running (killed, crashed)
 
-    folder = RunFolder.lock_existing(args.dir, _command(args))
+
+def cmd_report(args) -> int:
+    """Rebuild a run folder's results: exit 0 (a finished run), 1 (it stopped early: interrupted or
+    failed, as its command exited), 3 (unfinished: killed or crashed), 2 (not rebuilt: one line why)."""
+    from .report.results import rebuild
+    from .runs import RunFolder
+
     try:
-        manifest = Manifest.read(folder.path)
-        metrics = rebuild(folder.path)
-    finally:
-        folder.release()
-    status = manifest.status
-    print(
-        f"{folder.path}: `{' '.join(manifest.data['command'])}`, started {manifest.data['started_utc']}, "
-        f"status {status}"
-    )
+        folder = RunFolder.lock_existing(args.dir, _command(args))
+        try:
+            metrics = rebuild(folder.path)
+        finally:
+            folder.release()
+    except OutputError:
+        raise
+    except OSError as exc:  # e.g. a folder this user may not read
+        raise OutputError(f"{exc.filename or args.dir}: {exc.strerror or exc}") from None
+    data = folder.manifest.data
+    status = data["status"]
+    print(f"{folder.path}: `{' '.join(map(str, data['command']))}`, started {data.get('started_utc')}, status {status}")
+    recorded = [entry["timeseries"] for entry in data["methods"].values() if "timeseries" in entry]
     if status == "running":
-        what = "metrics.json, the figures and tables cover" if metrics else "its time series holds"
+        what = (
+            "metrics.json, the figures and tables cover what it recorded up to its last flush (marked unfinished)"
+            if metrics
+            else "its time series holds what it recorded up to its last flush"
+            if recorded
+            else "it recorded no sample: nothing to rebuild"
+        )
         print(
             f"warning: {folder.path} holds an unfinished run (its process ended while running: killed or "
-            f"crashed); {what} what it recorded up to its last flush (marked unfinished)",
+            f"crashed); {what}",
             file=sys.stderr,
         )
     if metrics:
-        _report(metrics, folder.path)
+        unfinished = {m for m, v in metrics.items() if str(v.get("error")).startswith("unfinished:")}
+        code = _report(metrics, folder.path, errors={m: v for m, v in metrics.items() if m not in unfinished})
     else:
-        for entry in manifest.data["methods"].values():
-            print(f"{entry['timeseries']}: signals only (a system without a controller); nothing to rebuild")
-    return 0
+        code = 1 if status in ("interrupted", "failed") else 0
+        if data["kind"] == "signals" and recorded:
+            for name in recorded:
+                print(f"{name}: signals only (a system without a controller); nothing to rebuild")
+        elif data["kind"] in ("scenario", "system", "signals"):
+            print(f"{folder.path}: no sample recorded; nothing to rebuild")
+        else:
+            print(f"{folder.path}: a {data['kind']} run; nothing to rebuild (report rebuilds scenario and system runs)")
+        if code:
+            print(f"error: the run stopped early: {data.get('error')}", file=sys.stderr)
+    return UNFINISHED if status == "running" else code
 
 
 def cmd_check(args) -> int:
@@ -648,7 +672,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Rebuild metrics.json, the figures and tables of a run folder from its "
         "run.json, time series and iteration records: after a finished run the same "
         "files; after a killed or crashed one (status still running) what it recorded "
-        "up to its last flush, marked unfinished.",
+        "up to its last flush, marked unfinished. Exit status: 0 finished, 1 stopped early "
+        "(interrupted, failed), 3 unfinished, 2 nothing rebuilt (one line naming the file, and "
+        "the line in it, that is not as the run writes it).",
     )
     p.add_argument("dir", metavar="RUN_DIR", help="run folder (holds run.json), finished or not")
     progress_.add_option(p)

@@ -265,13 +265,17 @@ def build_fmus(
 ) -> dict[str, Path]:
     """Build the FMUs ``names`` (default: all in ``fmus/``) into ``out_dir`` (default ``fmus/build``).
 
-    An FMU is rebuilt only when a source is newer than the ``.fmu`` (or ``force``). Compiler
-    warnings are issued as :class:`CompilerWarning`, or fail the build with ``werror``.
-    Returns {name: path of the .fmu}. Raises BuildError (no compiler, compile error) and
-    ConfigError (an invalid model.toml, naming the file and key).
+    An FMU is rebuilt only when a source is newer than the ``.fmu`` (or ``force``). Without
+    ``out_dir``, FMUs up to date in ``fmus/build`` are used even when it is not writable; the others
+    are built into :func:`default_build_dir` (``fmus/build``, or the user's own folder when that
+    cannot be written). Compiler warnings are issued as :class:`CompilerWarning`, or fail the build
+    with ``werror``. Returns {name: path of the .fmu}. Raises BuildError (no compiler, compile error,
+    no folder to build into) and ConfigError (an invalid model.toml, naming the file and key).
     """
     names = model_names() if names is None else tuple(names)
-    out = Path(out_dir) if out_dir is not None else BUILD_DIR
+    if out_dir is None and not force and all(_up_to_date(n, BUILD_DIR / f"{n}.fmu") for n in names):
+        return {n: BUILD_DIR / f"{n}.fmu" for n in names}  # read only: a shared install's builds
+    out = Path(out_dir) if out_dir is not None else default_build_dir()
     result = {}
     with _lock(out):
         for name in names:
@@ -281,5 +285,6 @@ def build_fmus(
 
 
 def ensure_fmu(name: str) -> Path:
-    """Path of the built FMU ``name`` in ``fmus/build``, building it first if missing or stale."""
+    """Path of the built FMU ``name`` (``fmus/build``, or the user's build folder: :func:`build_fmus`),
+    building it first if missing or stale."""
     return build_fmus([name])[name]

@@ -22,6 +22,16 @@ Every FMI call goes through one checked wrapper (``_Fmi.bind``) that raises
 :class:`~wpl_mbd.errors.ComponentError` naming the FMI function, the status and the instance,
 with the FMU's last log messages. The step loop uses preallocated ctypes arrays.
 
+An FMU's code that ends the process (``exit()`` inside an FMI call) does not end it silently:
+every FMI call records itself in :data:`_IN_CALL` (the component, the call; the time is the
+component's), and a C-level exit handler (glibc's ``__cxa_atexit``, registered when the first FMU
+library is loaded) writes the one line ``error: component 'X' at t = ... s: the process ended
+inside its call fmi2DoStep (the FMU's code called exit(0)); ...`` to stderr and ends the process
+with the FMU's exit status, or :data:`EXIT_INSIDE_FMU` (70) when that was 0. At a normal exit the
+handler is removed (``__cxa_finalize``) before the interpreter is torn down. In an isolated FMU's
+child process (``fmu_isolated``) the handler stays silent: the parent reports the child's end.
+Elsewhere than glibc there is no handler (an ``exit()`` inside an FMU ends the process as before).
+
 Exchange by position (:class:`~wpl_mbd.components.array_exchange.ArrayExchange`), for FMUs
 whose inputs and outputs are all Real: ``input_setter(names)`` writes the values into the input
 array at indices resolved once and sets them with one fmi2SetReal; ``output_values()`` is one
@@ -30,14 +40,18 @@ fmi2GetReal into the output array, returned as a list. FMUs with other port type
 
 from __future__ import annotations
 
+import atexit
 import collections
 import ctypes
 import dataclasses
 import io
 import logging
 import math
+import multiprocessing
 import numbers
 import os
+import platform
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -303,6 +317,93 @@ def describe_fmu(fmu: str | os.PathLike) -> ComponentDescription:
     return load_fmu(fmu).description
 
 
+# ---------------------------------------------------------------- the process ended inside an FMU call
+
+#: Exit status when an FMU's code calls exit(0) inside an FMI call (EX_SOFTWARE of sysexits.h); an
+#: FMU's nonzero status is kept.
+EXIT_INSIDE_FMU = 70
+
+
+class _InCall:
+    """The FMI call in progress in this process: ``owner`` (the FmuComponent, None between calls) and ``call``."""
+
+    __slots__ = ("owner", "call")
+
+    def __init__(self) -> None:
+        self.owner: FmuComponent | None = None
+        self.call = ""
+
+
+_IN_CALL = _InCall()
+#: glibc calls a ``__cxa_atexit`` function with its argument and the exit status.
+_EXIT_HANDLER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int)
+_exit_guard: tuple | None = None  # (handler, its handle, __cxa_finalize) once registered; () where none can be
+
+
+def _process_exit(_arg, status: int) -> None:
+    """The C exit handler: inside an FMI call, the line naming the component, the call and the time, then
+    ``os._exit`` (so no other exit code runs on a state the FMU left halfway)."""
+    owner = _IN_CALL.owner
+    if owner is None:
+        return
+    if multiprocessing.current_process().name == f"fmu-{owner.name}":  # fmu_isolated's child: its parent reports
+        return
+    code = status if status else EXIT_INSIDE_FMU
+    call = _IN_CALL.call
+    where = f"inside its call {call}" if call.startswith("fmi2") else f"while {call}"
+    kept = "a run folder keeps the samples recorded before it, " if owner._time is not None else ""
+    detail = (
+        f"the process ended {where} (the FMU's code called exit({status})); exit status {code}; "
+        f"{kept}isolate = true on the component makes this an error of the run"
+    )
+    line = f"error: {ComponentError(owner.name, owner._time, detail)}\n"
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # a closed or broken stream: the line below still goes out
+            pass
+    try:
+        prefix = "\r\x1b[K" if sys.stderr.isatty() else ""  # over a progress bar's unfinished line
+    except Exception:
+        prefix = ""
+    try:
+        os.write(2, (prefix + line).encode("utf-8", "replace"))
+    finally:
+        os._exit(code)
+
+
+def _arm_exit_guard() -> None:
+    """Register :func:`_process_exit` with the C library, once per process (glibc only)."""
+    global _exit_guard
+    if _exit_guard is not None:
+        return
+    _exit_guard = ()
+    if platform.libc_ver()[0] != "glibc":  # elsewhere __cxa_finalize may not remove it (musl: a no-op)
+        return
+    try:
+        libc = ctypes.CDLL(None)
+        register, finalize = libc.__cxa_atexit, libc.__cxa_finalize
+    except (OSError, AttributeError):
+        return
+    handler, handle = _EXIT_HANDLER(_process_exit), ctypes.c_char()  # handle: a unique address, its "DSO"
+    register.argtypes = (_EXIT_HANDLER, ctypes.c_void_p, ctypes.c_void_p)
+    finalize.argtypes = (ctypes.c_void_p,)
+    if register(handler, None, ctypes.addressof(handle)) != 0:
+        return
+    _exit_guard = (handler, handle, finalize)
+    atexit.register(_disarm_exit_guard)
+
+
+def _disarm_exit_guard() -> None:
+    """At a normal exit, while the interpreter still runs: remove the C handler (run now, it does nothing)."""
+    global _exit_guard
+    guard, _exit_guard = _exit_guard, ()
+    _IN_CALL.owner = None
+    if guard:
+        _handler, handle, finalize = guard
+        finalize(ctypes.addressof(handle))
+
+
 class _Fmi:
     """The one checked path for FMI calls of one instance."""
 
@@ -313,12 +414,25 @@ class _Fmi:
     def bind(self, fname: str):
         """The FMI function ``fname`` wrapped with the status check (fmi2Instantiate/FreeInstance: raw)."""
         f = self._functions[fname]
+        owner, track = self._owner, _IN_CALL
         if fname in ("fmi2Instantiate", "fmi2FreeInstance"):  # return a pointer / nothing
-            return f
+
+            def raw(*args):
+                track.owner, track.call = owner, fname
+                try:
+                    return f(*args)
+                finally:
+                    track.owner = None
+
+            return raw
         check = self.check
 
         def call(*args):
-            status = f(*args)
+            track.owner, track.call = owner, fname
+            try:
+                status = f(*args)
+            finally:
+                track.owner = None
             if status:
                 check(fname, status)
             return status
@@ -628,13 +742,19 @@ class FmuComponent(Component, ArrayExchange):
 
     def _step_terminated(self) -> bool:
         value = ctypes.c_int(0)
-        status = self._fn_get_bool_status(self._c, _FMI2_TERMINATED, ctypes.byref(value))
+        _IN_CALL.owner, _IN_CALL.call = self, "fmi2GetBooleanStatus"
+        try:
+            status = self._fn_get_bool_status(self._c, _FMI2_TERMINATED, ctypes.byref(value))
+        finally:
+            _IN_CALL.owner = None
         return status == 0 and bool(value.value)
 
     def _load(self) -> None:
         from fmpy.fmi2 import FMU2Slave
 
         md = self.info.model_description
+        _arm_exit_guard()  # before the library's code first runs (its constructors, at loading)
+        _IN_CALL.owner, _IN_CALL.call = self, "loading the FMU library"
         try:
             self._slave = FMU2Slave(
                 guid=md.guid,
@@ -644,6 +764,8 @@ class FmuComponent(Component, ArrayExchange):
             )
         except Exception as e:  # fmpy raises bare Exception / AttributeError for missing functions
             raise ComponentError(self.name, None, f"cannot load the FMU library of '{md.modelName}': {e}") from e
+        finally:
+            _IN_CALL.owner = None
         fmi = _Fmi(self._slave, self)
         for fname in (
             "fmi2Instantiate",
@@ -835,6 +957,7 @@ class FmuComponent(Component, ArrayExchange):
             )
         idx = [self._rin_index[n] for n in names]
         n_all = len(sel)
+        track = _IN_CALL
         if idx and idx == list(range(idx[0], idx[0] + len(idx))):  # consecutive (or all): views of that range, one call
             n, offset = len(idx), idx[0]
             vr_part = (ctypes.c_uint * n).from_buffer(vr, offset * ctypes.sizeof(ctypes.c_uint))
@@ -844,7 +967,11 @@ class FmuComponent(Component, ArrayExchange):
                 # writes into buf: the held inputs stay whole
                 buf_part[:] = values  # type: ignore[call-overload]  # ctypes takes any sequence (typeshed: list only)
                 if self._c is not None:
-                    status = self._raw_setreal(self._c, vr_part, n, buf_part)
+                    track.owner, track.call = self, "fmi2SetReal"
+                    try:
+                        status = self._raw_setreal(self._c, vr_part, n, buf_part)
+                    finally:
+                        track.owner = None
                     if status:
                         self._check("fmi2SetReal", status)
         else:
@@ -855,7 +982,11 @@ class FmuComponent(Component, ArrayExchange):
                 for i, v in zip(idx, values):
                     buf[i] = v
                 if self._c is not None:
-                    status = self._raw_setreal(self._c, vr, n_all, buf)
+                    track.owner, track.call = self, "fmi2SetReal"
+                    try:
+                        status = self._raw_setreal(self._c, vr, n_all, buf)
+                    finally:
+                        track.owner = None
                     if status:
                         self._check("fmi2SetReal", status)
 
@@ -866,7 +997,12 @@ class FmuComponent(Component, ArrayExchange):
         if self._c is None:
             self._not_initialized("output_values")
         sel, vr, buf = self._out["Real"]
-        status = self._raw_getreal(self._c, vr, len(sel), buf)
+        track = _IN_CALL
+        track.owner, track.call = self, "fmi2GetReal"
+        try:
+            status = self._raw_getreal(self._c, vr, len(sel), buf)
+        finally:
+            track.owner = None
         if status:
             self._check("fmi2GetReal", status)
         return buf[:]
@@ -876,7 +1012,12 @@ class FmuComponent(Component, ArrayExchange):
         if self._c is None:
             self._not_initialized("do_step")
         self._time = t
-        status = self._raw_dostep(self._c, t, h, 1)
+        track = _IN_CALL
+        track.owner, track.call = self, "fmi2DoStep"
+        try:
+            status = self._raw_dostep(self._c, t, h, 1)
+        finally:
+            track.owner = None
         if status:
             self._check("fmi2DoStep", status)
         self._time = t + h

@@ -189,10 +189,11 @@ def _type_message(kind: str, value: object) -> str | None:
     return None
 
 
-def did_you_mean(word: str, choices) -> str:
-    """``"; did you mean X?"`` for the closest of ``choices`` to ``word`` (difflib), or "" when none is close."""
+def did_you_mean(word: str, choices, show=str) -> str:
+    """``"; did you mean X?"`` for the closest of ``choices`` to ``word`` (difflib), X = ``show(match)``, or ""
+    when none is close."""
     close = difflib.get_close_matches(word, [c for c in choices if c != word], n=1, cutoff=0.6)
-    return f"; did you mean {close[0]}?" if close else ""
+    return f"; did you mean {show(close[0])}?" if close else ""
 
 
 def dotted(path) -> str:
@@ -249,14 +250,17 @@ def validate(model: type[M], data: dict, file: str) -> M:
         if kind == "extra_forbidden":
             section = _section_model(model, raw[:-1])
             allowed = sorted(f.alias or n for n, f in section.model_fields.items()) if section else []
-            hint = did_you_mean(str(loc[-1]), allowed) if loc else ""
+            word = str(loc[-1]) if loc else ""
             value = err.get("input")
             if isinstance(value, dict) or (
                 isinstance(value, list) and value and all(isinstance(v, dict) for v in value)
-            ):
-                table = f"[{key}]" if isinstance(value, dict) else f"[[{key}]]"
-                hint = hint.replace("mean ", "mean [", 1).replace("?", "]?") if isinstance(value, dict) else hint
-                raise ConfigError(file, table, None, f"unknown table; allowed here: {allowed}{hint}") from None
+            ):  # a table or an array of tables: named as its header
+                left, right = ("[", "]") if isinstance(value, dict) else ("[[", "]]")
+                hint = did_you_mean(word, allowed, lambda m: f"{left}{dotted([*loc[:-1], m])}{right}")
+                raise ConfigError(
+                    file, f"{left}{key}{right}", None, f"unknown table; allowed here: {allowed}{hint}"
+                ) from None
+            hint = did_you_mean(word, allowed)
             raise ConfigError(file, key, value, f"unknown key; allowed keys here: {allowed}{hint}") from None
         value = found if loc else err.get("input")
         if value is None and loc:

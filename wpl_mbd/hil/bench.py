@@ -38,12 +38,21 @@ class BenchSystem(BuiltSystem):
 
 
 def load_bench(
-    path, dry_run: bool, iterations: int | None = None, scenario: str | None = None, overrides: dict | None = None
+    path,
+    dry_run: bool,
+    iterations: int | None = None,
+    scenario: str | None = None,
+    overrides: dict | None = None,
+    lockstep: bool = False,
 ) -> BenchSystem:
     """The built system; ``scenario`` replaces the system file's (a shorter rehearsal path), and
     so does its iteration count unless ``iterations`` is given; ``overrides`` component parameters
-    ("component.parameter" -> value)."""
+    ("component.parameter" -> value); ``lockstep`` (dry runs): the simulator and the twin step
+    with the loop's points, which waits for them (docs/hil.md)."""
     from ..assembly.from_system_file import with_parameters
+
+    if lockstep and not dry_run:
+        raise WplError("--lockstep steps the simulator and the twin with the loop: it needs --dry-run")
 
     spec, scenario_path = load_system_file(path)
     if overrides:
@@ -65,7 +74,7 @@ def load_bench(
         iterations, source = sc.scenario.iterations, f"the scenario {scenario}"
     else:
         source = "the system file" if spec.system.iterations else "the scenario"
-    with hil_components(dry_run):
+    with hil_components(dry_run, lockstep):
         built = BenchSystem(spec, Path(path), sc, None, iterations)
     built.iterations_source = source
     return built

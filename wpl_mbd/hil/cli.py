@@ -34,6 +34,12 @@ def add_parser(sub, formatter_class=argparse.HelpFormatter) -> None:
         "system", metavar="SYSTEM_FILE", help="system file with hil slots, e.g. models/systems/hil-sawyer.toml"
     )
     r.add_argument("--dry-run", action="store_true", help="replace each hil device by its simulator / digital twin")
+    r.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="with --dry-run: the twin and the simulator step with the loop's points (the loop waits for "
+        "them), so the run does not depend on the machine's load; not a real-time rehearsal",
+    )
     r.add_argument("--yes", action="store_true", help="do not ask for confirmation after the pre-flight")
     r.add_argument("--out", help="output folder (default results/<system>-hil[-dry-run]/)")
     r.add_argument(
@@ -88,6 +94,7 @@ def add_parser(sub, formatter_class=argparse.HelpFormatter) -> None:
     )
     t.add_argument("--port", type=int, default=9090, help="TCP port, 0-65535 (0: any free port); default 9090")
     t.add_argument("--dart", default="{}", help="DART Sawyer parameters as JSON (gains, task origin, start)")
+    t.add_argument("--lockstep", action="store_true", help="step only on /wpl_twin/clock (a lockstep dry run)")
     progress_.add_option(t)
     t.set_defaults(func=cmd_sawyer_twin)
 
@@ -151,7 +158,7 @@ def cmd_sawyer_twin(args) -> int:
         params = json.loads(args.dart)
     except json.JSONDecodeError as exc:
         raise WplError(f"--dart {args.dart!r}: not JSON ({exc})") from None
-    twin = SawyerTwin(params, port=args.port)
+    twin = SawyerTwin(params, port=args.port, lockstep=args.lockstep)
     print(f"sawyer twin: {twin.start()}", flush=True)
     try:
         _wait_for_interrupt()
@@ -224,7 +231,7 @@ def cmd_run(args) -> int:
     # the folder is claimed before any device (or its simulator) starts: a second run into it is refused here
     folder = claim_bench_folder(out, ["wpl-mbd", *args.argv], args.overwrite, replace_previous=not args.out)
     try:
-        built = load_bench(args.system, args.dry_run, args.iterations, args.scenario, overrides)
+        built = load_bench(args.system, args.dry_run, args.iterations, args.scenario, overrides, args.lockstep)
     except BaseException:
         folder.abandon()  # nothing was written: the folder is as it was
         raise

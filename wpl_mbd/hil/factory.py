@@ -49,8 +49,11 @@ class TwinProcess:
     #: seconds to wait for the twin's start line (DART loads the URDF first)
     START_TIMEOUT_S = 60.0
 
-    def __init__(self, dart_parameters: dict, port: int = 0, start_timeout_s: float = START_TIMEOUT_S) -> None:
+    def __init__(
+        self, dart_parameters: dict, port: int = 0, start_timeout_s: float = START_TIMEOUT_S, lockstep: bool = False
+    ) -> None:
         root = Path(__file__).resolve().parents[2]
+        self.lockstep = bool(lockstep)  # the twin steps on /wpl_twin/clock only
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
         self._stopping = False
         self._stderr = tempfile.TemporaryFile()  # read only when the twin fails to start: never fills a pipe
@@ -65,6 +68,7 @@ class TwinProcess:
                 str(port),
                 "--dart",
                 json.dumps(dart_parameters),
+                *(["--lockstep"] if lockstep else []),
             ],
             stdout=subprocess.PIPE,
             stderr=self._stderr,
@@ -167,7 +171,7 @@ class _DryRunSawyer(SawyerComponent):
                 self.twin = None
 
 
-_state: dict[str, Any] = {"dry_run": None, "built": None}  # set inside hil_components()
+_state: dict[str, Any] = {"dry_run": None, "built": None, "lockstep": False}  # set inside hil_components()
 
 
 def _start(scenario) -> dict:
@@ -177,7 +181,9 @@ def _start(scenario) -> dict:
     return {f"start_{a}_m": float(v) for a, v in zip("xyz", start)}
 
 
-def build_hil(name: str, model: str, params: dict, ctx, dry_run: bool, seed: int = 0):
+def build_hil(name: str, model: str, params: dict, ctx, dry_run: bool, seed: int = 0, lockstep: bool = False):
+    """The component of a hil slot: the device, or in a dry run its simulator / twin (``lockstep``:
+    they step with the loop's points, see docs/hil.md)."""
     where = f"components.{name}.parameters"
     if model == "ft300":
         p = ft300_component.validate_parameters(params, ctx.file, where)
@@ -185,7 +191,7 @@ def build_hil(name: str, model: str, params: dict, ctx, dry_run: bool, seed: int
         if dry_run:  # the simulator in its own process: it does not share the loop's interpreter
             from .ft300_sim_process import Ft300SimulatorProcess
 
-            sim = Ft300SimulatorProcess(rate_Hz=float(p["sample_rate_Hz"]), seed=seed)
+            sim = Ft300SimulatorProcess(rate_Hz=float(p["sample_rate_Hz"]), seed=seed, lockstep=lockstep)
             sim.start()
         return Ft300Component(name, p, simulator=sim)
     if model == "sawyer":
@@ -193,7 +199,8 @@ def build_hil(name: str, model: str, params: dict, ctx, dry_run: bool, seed: int
         start = _start(ctx.scenario)
         start_m = tuple(start[f"start_{a}_m"] for a in "xyz") if start else (0.0, 0.5, 0.0)
         if dry_run:
-            return _DryRunSawyer(name, p, twin=TwinProcess(twin_parameters(p, start)), start_m=start_m)
+            twin = TwinProcess(twin_parameters(p, start), lockstep=lockstep)
+            return _DryRunSawyer(name, p, twin=twin, start_m=start_m)
         return SawyerComponent(name, p, start_m=start_m)
     raise ConfigError(ctx.file, f"components.{name}.model", model, f"hil models are {MODELS}")
 
@@ -207,7 +214,9 @@ def _factory(model: str):
                 "hil",
                 "hardware-in-the-loop components run only under `wpl-mbd hil run` (docs/hil.md)",
             )
-        comp = build_hil(name, model, params, ctx, _state["dry_run"], seed=len(_state["built"]))
+        comp = build_hil(
+            name, model, params, ctx, _state["dry_run"], seed=len(_state["built"]), lockstep=_state["lockstep"]
+        )
         _state["built"].append(comp)
         return comp
 
@@ -222,13 +231,13 @@ def register_models() -> None:
 
 
 @contextmanager
-def hil_components(dry_run: bool):
-    """Within: system files build their hil slots (dry run: simulator / twin); yields the list
-    of hil components built, so a failed build can terminate them."""
+def hil_components(dry_run: bool, lockstep: bool = False):
+    """Within: system files build their hil slots (dry run: simulator / twin, ``lockstep`` or on the
+    wall clock); yields the list of hil components built, so a failed build can terminate them."""
     register_models()
     built: list = []
     previous = dict(_state)
-    _state.update(dry_run=bool(dry_run), built=built)
+    _state.update(dry_run=bool(dry_run), built=built, lockstep=bool(lockstep))
     try:
         yield built
     except BaseException:

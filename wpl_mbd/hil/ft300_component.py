@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 from ..components.protocol import Component, ComponentDescription, Port
-from ..errors import ConfigError
+from ..errors import ComponentError, ConfigError
 from .parameters import checked_parameters
 from .safety import ISO_TS_15066_HAND_QUASI_STATIC_N
 
@@ -98,6 +98,12 @@ class Ft300Component(Component):
         self.max_force_N = float(parameters["max_force_N"])
         self.stale_after_s = float(parameters["stale_after_s"])
         self.driver: Ft300 | None = None  # the Ft300 driver once connected
+        # lockstep dry run: each exchange asks for one frame and waits for it; the frame carries the
+        # force of the previous point (do_step keeps it), as a sensor one sample late (the FMU's delay)
+        self.lockstep = bool(getattr(simulator, "lockstep", False))
+        self._force: list[float] = [0.0, 0.0, 0.0]  # the latest input
+        self._force_of_step: list[float] = [0.0, 0.0, 0.0]  # the input at the last do_step: the next frame's
+        self._frames_asked = 0
 
     @property
     def port(self) -> str:
@@ -110,6 +116,8 @@ class Ft300Component(Component):
         from .ft300 import Ft300
 
         self.driver = Ft300(self.port, slave=int(self.parameters["slave_id"])).open()
+        if self.lockstep:  # the first frame (the simulator sends none of its own), now that the reader reads
+            self._ask_frame([0.0, 0.0, 0.0])
         self.driver.wait_frame()
         if self.parameters["tare_on_start"]:
             time.sleep(2 * self.period_s)
@@ -121,12 +129,39 @@ class Ft300Component(Component):
     def set_inputs(self, values: Mapping[str, float]) -> None:
         if self.simulator is not None and values:
             f = [values.get(f"force_{a}_N") for a in AXES]
-            if None not in f:
+            if None in f:
+                return
+            if self.lockstep:
+                self._force = [float(v) for v in f if v is not None]
+            else:
                 self.simulator.set_force(f)
+
+    def _ask_frame(self, force_N: list[float]) -> None:
+        assert self.simulator is not None  # lockstep is a dry run's
+        self.simulator.request_frame(force_N)
+        self._frames_asked += 1
+
+    #: seconds a lockstep exchange waits for the frame it asked for (the simulator's period, many times over)
+    LOCKSTEP_WAIT_S = 30.0
+
+    def _wait_frame_asked(self, d) -> None:
+        end = time.monotonic() + self.LOCKSTEP_WAIT_S
+        while d.parser.good_frames < self._frames_asked:
+            if time.monotonic() > end:
+                raise ComponentError(
+                    self.name,
+                    None,
+                    f"lockstep: the frame asked for did not come within {self.LOCKSTEP_WAIT_S:g} s "
+                    f"({d.parser.good_frames} of {self._frames_asked} frames)",
+                )
+            time.sleep(0.0002)
 
     def get_outputs(self) -> dict[str, float]:
         d = self.driver
         assert d is not None  # connected by initialize
+        if self.lockstep:  # asked for here, so that the frame is fresh when the point's checks read its age
+            self._ask_frame(self._force_of_step)
+            self._wait_frame_asked(d)
         s = d.latest()
         now = time.monotonic()
         force = s.force_N if s else (0.0, 0.0, 0.0)
@@ -139,7 +174,9 @@ class Ft300Component(Component):
         return out
 
     def do_step(self, t: float, h: float) -> None:
-        """Nothing to integrate: the sensor runs on the wall clock."""
+        """Nothing to integrate: the sensor runs on the wall clock (lockstep: the next frame's force)."""
+        if self.lockstep:
+            self._force_of_step = list(self._force)
 
     def terminate(self) -> None:
         try:

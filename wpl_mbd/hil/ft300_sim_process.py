@@ -12,6 +12,12 @@ reader retries a torn read and otherwise keeps the last whole one); "stop" and "
 pipes (closing the parent's end of the stop pipe tells the child, and the child sees the same
 end of file when the parent dies). A child killed while it held a ``multiprocessing`` lock or
 event would leave it held for ever, and the parent's next ``set`` or ``set_force`` with it.
+
+``lockstep``: the child streams no frame of its own; each :meth:`Ft300SimulatorProcess.request_frame`
+(the counts and a request number, written together under the same sequence counter) makes it
+send one frame with those counts at its next period. The FT300 component of a lockstep dry run
+asks for one frame per point and waits for it: what the loop reads does not depend on when the
+child gets the CPU.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ STOP_TIMEOUT_S = 3.0
 #: seconds ``start`` waits for the device to be plugged in
 START_TIMEOUT_S = 30.0
 _SEQ = 6  # index of the sequence counter after the six counts
+_REQ = 7  # lockstep: frames requested so far (written with the counts, under the sequence counter)
 
 
 def exit_text(code: int | None) -> str:
@@ -48,32 +55,43 @@ def exit_text(code: int | None) -> str:
 
 def read_counts(shared, previous: list[int]) -> list[int]:
     """The six counts of a whole write (a few tries), else ``previous``."""
+    return read_request(shared, previous, 0)[0]
+
+
+def read_request(shared, previous: list[int], requested: int) -> tuple[list[int], int]:
+    """(the six counts, the frames requested) of a whole write (a few tries), else the ``previous`` pair."""
     for _ in range(8):
         seq = shared[_SEQ]
         if seq % 2:  # a write in progress
             continue
-        counts = list(shared[:_SEQ])
+        counts, req = list(shared[:_SEQ]), shared[_REQ]
         if shared[_SEQ] == seq:
-            return counts
-    return previous
+            return counts, req
+    return previous, requested
 
 
 class _SharedForceSimulator(Ft300Simulator):
     """Reads the counts of every frame from shared memory (written by the parent)."""
 
-    def __init__(self, shared, **kwargs) -> None:
+    def __init__(self, shared, lockstep: bool = False, **kwargs) -> None:
         super().__init__(**kwargs)
         self._shared = shared
+        self._lockstep = lockstep
+        self._requested = self._served = 0  # lockstep: frames asked for, frames sent
 
     def _emit(self) -> None:
-        counts = read_counts(self._shared, self._counts)
+        counts, self._requested = read_request(self._shared, self._counts, self._requested)
+        if self._lockstep:
+            if self._requested <= self._served:  # no frame asked for: none sent
+                return
+            self._served += 1
         with self._lock:
             self._counts = counts
         super()._emit()
 
 
-def _serve(path: str, rate_Hz: float, seed: int, shared, ready, stop, parent: int) -> None:
-    sim = _SharedForceSimulator(shared, link=path, rate_Hz=rate_Hz, seed=seed)
+def _serve(path: str, rate_Hz: float, seed: int, shared, ready, stop, parent: int, lockstep: bool = False) -> None:
+    sim = _SharedForceSimulator(shared, lockstep, link=path, rate_Hz=rate_Hz, seed=seed)
     sim.start()
     ready.send(sim.path)
     ready.close()
@@ -87,12 +105,13 @@ def _serve(path: str, rate_Hz: float, seed: int, shared, ready, stop, parent: in
 
 
 class Ft300SimulatorProcess:
-    def __init__(self, rate_Hz: float = 100.0, seed: int = 0) -> None:
+    def __init__(self, rate_Hz: float = 100.0, seed: int = 0, lockstep: bool = False) -> None:
         self._dir = tempfile.mkdtemp(prefix="ft300-sim-")
         self.path = str(Path(self._dir) / "ft300")
         self.rate_Hz, self.seed = float(rate_Hz), int(seed)
+        self.lockstep = bool(lockstep)  # one frame per request_frame, none of its own
         ctx = mp.get_context("spawn")
-        self._shared = ctx.RawArray("i", _SEQ + 1)  # no lock: see the module's note
+        self._shared = ctx.RawArray("i", _REQ + 1)  # no lock: see the module's note
         self._ready_r, ready_w = ctx.Pipe(duplex=False)
         stop_r, self._stop_w = ctx.Pipe(duplex=False)
         self._child_ends = (ready_w, stop_r)
@@ -101,7 +120,7 @@ class Ft300SimulatorProcess:
             target=_serve,
             name="ft300-sim",
             daemon=True,
-            args=(self.path, self.rate_Hz, self.seed, self._shared, ready_w, stop_r, os.getpid()),
+            args=(self.path, self.rate_Hz, self.seed, self._shared, ready_w, stop_r, os.getpid(), self.lockstep),
         )
 
     @property
@@ -132,12 +151,19 @@ class Ft300SimulatorProcess:
             raise
         return self.path
 
-    def set_force(self, force_N, moment_N_m=(0.0, 0.0, 0.0)) -> None:
+    def set_force(self, force_N, moment_N_m=(0.0, 0.0, 0.0), request: bool = False) -> None:
+        """The force of the next frames; with ``request`` (lockstep), also ask for one frame of it."""
         counts = counts_of(force_N, moment_N_m)
         seq = self._shared[_SEQ]
         self._shared[_SEQ] = seq + 1  # odd: a write in progress
         self._shared[:_SEQ] = counts
+        if request:
+            self._shared[_REQ] += 1
         self._shared[_SEQ] = seq + 2
+
+    def request_frame(self, force_N, moment_N_m=(0.0, 0.0, 0.0)) -> None:
+        """Lockstep: one frame with this force, sent at the child's next period."""
+        self.set_force(force_N, moment_N_m, request=True)
 
     def child_failure(self) -> str | None:
         """Why the child ended, if it did without being told to (None while it runs or after ``stop``)."""

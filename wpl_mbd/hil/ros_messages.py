@@ -15,6 +15,9 @@ MOTION_ACTION_TYPE = "intera_motion_msgs/MotionCommandAction"
 #: Twin-only topics (a dry run): the simulated human's force on the arm, and the twin's log.
 TWIN_HUMAN_FORCE = "/wpl_twin/human_force"
 TWIN_LAST_COMMAND = "/wpl_twin/last_command"
+#: Lockstep dry runs: the twin time (s) to simulate to, sent after a point's commands (as a
+#: simulator's /clock, the other way round: the loop drives the twin's time).
+TWIN_CLOCK = "/wpl_twin/clock"
 
 TYPES = {
     JOINT_STATES: "sensor_msgs/JointState",
@@ -23,6 +26,7 @@ TYPES = {
     JOINT_COMMAND: "intera_core_msgs/JointCommand",
     JOINT_COMMAND_TIMEOUT: "std_msgs/Float64",
     TWIN_HUMAN_FORCE: "geometry_msgs/Vector3",
+    TWIN_CLOCK: "std_msgs/Float64",
 }
 IMPEDANCE_MODE = 1
 POSITION_MODE, TORQUE_MODE = 1, 3  # JointCommand modes
@@ -35,8 +39,14 @@ def stamp(t: float | None = None) -> dict:
     return {"secs": int(t), "nsecs": int((t % 1.0) * 1e9)}
 
 
-def header(seq: int = 0, frame_id: str = "base") -> dict:
-    return {"seq": seq, "stamp": stamp(), "frame_id": frame_id}
+def header(seq: int = 0, frame_id: str = "base", t: float | None = None) -> dict:
+    """A std_msgs/Header stamped now, or at ``t`` (a lockstep twin: its simulated time)."""
+    return {"seq": seq, "stamp": stamp(t), "frame_id": frame_id}
+
+
+def stamp_s(header_: dict) -> float:
+    """The seconds of a header's stamp."""
+    return header_["stamp"]["secs"] + header_["stamp"]["nsecs"] * 1e-9
 
 
 def vec(v) -> dict:

@@ -162,6 +162,10 @@ class SawyerComponent(Component):
         self.url = twin.url if twin is not None else str(p["url"])
         self.twin = twin  # dry run: the SawyerTwin (or its process handle) behind the url
         self.to_twin = human_force_to_twin or twin is not None
+        # lockstep dry run: each exchange sends /wpl_twin/clock (the twin steps to the point's time with
+        # the commands sent before) and waits for the state it answers with
+        self.lockstep = bool(getattr(twin, "lockstep", False))
+        self._next_t = 0.0  # lockstep: the time of the next point (initialize, then do_step)
         self.level = p["level"]
         self.origin = np.array([p[f"task_origin_{a}_m"] for a in AXES])
         self.k_xy, self.d_xy = float(p["stiffness_xy_N_per_m"]), float(p["damping_xy_N_s_per_m"])
@@ -206,8 +210,14 @@ class SawyerComponent(Component):
             t = roslibpy.Topic(self.ros, topic, M.TYPES[topic], queue_length=1)
             t.subscribe(cb)
             self._topics[topic] = t
-        for topic in (M.INTERACTION_COMMAND, M.JOINT_COMMAND, M.JOINT_COMMAND_TIMEOUT, M.TWIN_HUMAN_FORCE):
-            if topic == M.TWIN_HUMAN_FORCE and not self.to_twin:
+        for topic in (
+            M.INTERACTION_COMMAND,
+            M.JOINT_COMMAND,
+            M.JOINT_COMMAND_TIMEOUT,
+            M.TWIN_HUMAN_FORCE,
+            M.TWIN_CLOCK,
+        ):
+            if (topic == M.TWIN_HUMAN_FORCE and not self.to_twin) or (topic == M.TWIN_CLOCK and not self.lockstep):
                 continue
             t = roslibpy.Topic(self.ros, topic, M.TYPES[topic], queue_size=1)
             t.advertise()
@@ -233,6 +243,7 @@ class SawyerComponent(Component):
 
     def initialize(self, t0: float) -> None:
         self.connect()
+        self._next_t = t0
         if self.level == "torque":
             self._start_torque()
             return
@@ -276,7 +287,28 @@ class SawyerComponent(Component):
             if f"ext_force_{a}_N" in values:
                 self._force[i] = values[f"ext_force_{a}_N"]
 
+    #: seconds a lockstep exchange waits for the twin's state at the point's time
+    LOCKSTEP_WAIT_S = 30.0
+
+    def _state_at(self, t: float) -> None:
+        """Lockstep: send the twin the clock ``t`` (after the commands sent before), then wait until
+        both states have come since, stamped with that time."""
+        counts = (self._endpoint.count, self._joints.count)
+        self._publish(M.TWIN_CLOCK, {"data": t})
+        end = time.monotonic() + self.LOCKSTEP_WAIT_S
+        while not all(
+            m.count > n and m.msg is not None and M.stamp_s(m.msg["header"]) >= t - 1e-6
+            for m, n in zip((self._endpoint, self._joints), counts)
+        ):
+            if time.monotonic() > end:
+                raise ComponentError(
+                    self.name, None, f"lockstep: no state from the twin within {self.LOCKSTEP_WAIT_S:g} s of its clock"
+                )
+            time.sleep(0.0002)
+
     def get_outputs(self) -> dict[str, float]:
+        if self.lockstep:  # asked for here, so that the state is fresh when the point's checks read its age
+            self._state_at(self._next_t)
         now = time.monotonic()
         with self._endpoint.lock:
             es, ea = self._endpoint.msg, self._endpoint.arrival_s
@@ -324,13 +356,14 @@ class SawyerComponent(Component):
             self.last_sent = "torque"
             if self.to_twin:
                 self._publish(M.TWIN_HUMAN_FORCE, M.vec(self._force))
-            return
-        self._publish(M.INTERACTION_COMMAND, M.interaction_command(True, self.k_xy, self.d_xy))
-        if self.to_twin:
-            self._publish(M.TWIN_HUMAN_FORCE, M.vec(self._force))
-        nxt, self.cleared_target = self.cleared_target, None
-        if nxt is not None:  # checked by the monitor at this point; a target planned since waits for the next
-            self._send_segment(*nxt)
+        else:
+            self._publish(M.INTERACTION_COMMAND, M.interaction_command(True, self.k_xy, self.d_xy))
+            if self.to_twin:
+                self._publish(M.TWIN_HUMAN_FORCE, M.vec(self._force))
+            nxt, self.cleared_target = self.cleared_target, None
+            if nxt is not None:  # checked by the monitor at this point; a target planned since waits for the next
+                self._send_segment(*nxt)
+        self._next_t = t + h
 
     def _send_segment(self, end, speed) -> None:
         import roslibpy

@@ -24,6 +24,10 @@ timeouts where its dynamics are, not where the wall clock has gone meanwhile.
   damped, plus gravity and Coriolis), as the robot falls back to position mode.
 - Dry runs: ``/wpl_twin/human_force`` (geometry_msgs/Vector3, N) is the simulated human's force
   on the hand; the service ``/wpl_twin/last_command`` returns the last command received.
+- ``lockstep``: DART steps only on ``/wpl_twin/clock`` (std_msgs/Float64: the twin time to reach,
+  sent by the loop after each point's commands), and the state is published once there (and to
+  every new subscriber), not at 100 Hz on the wall clock. The loop waits for that state: the run
+  is then the same however loaded the machine is (a dry run whose result is reproducible).
 """
 
 from __future__ import annotations
@@ -94,6 +98,7 @@ class SawyerTwin:
         port: int = 0,
         command_timeout_s: float = COMMAND_TIMEOUT_S,
         realtime: bool = True,
+        lockstep: bool = False,
     ) -> None:
         params = {"mode": "compliant", **(dart_parameters or {})}
         if params["mode"] != "compliant":
@@ -114,6 +119,11 @@ class SawyerTwin:
         self._force = np.zeros(3)
         self._last_heartbeat: float | None = None  # twin time of the last accepted interaction command
         self._sim_t = 0.0  # the twin's simulated time (s): the clock of its motion and its timeouts
+        self.lockstep = bool(lockstep)
+        self._target_steps = 0  # lockstep: the steps /wpl_twin/clock asked for
+        self._clocks = 0  # lockstep: clock messages received (each is answered with the state)
+        self._state_t = 0.0  # lockstep: the twin time of the current state (its steps x h)
+        self._clock = threading.Condition()
         self._interaction_ok = False
         self._events: list[tuple[str, dict]] = []  # (topic, msg) to publish from the loop
         self.overruns = 0
@@ -152,6 +162,8 @@ class SawyerTwin:
                 self._failure or f"the Sawyer twin's websocket server did not start within {START_TIMEOUT_S:g} s"
             )
         self._dart_thread = threading.Thread(target=self._run_dart_guarded, name="twin-dart", daemon=True)
+        if self.lockstep:
+            self._queue_state()  # the state at time 0, for the subscribers there are
         self._dart_thread.start()
         return self.url
 
@@ -196,7 +208,7 @@ class SawyerTwin:
     # -- DART on the wall clock -------------------------------------------------------------
     def _run_dart_guarded(self) -> None:
         try:
-            self._run_dart()
+            self._run_lockstep() if self.lockstep else self._run_dart()
         except BaseException as exc:  # recorded for child_failure
             self._failure = f"{type(exc).__name__}: {exc}"
             raise
@@ -216,6 +228,26 @@ class SawyerTwin:
                 if n % rate_every == 0:
                     self._queue_state()
             time.sleep(max(0.0, t0 + (n + 1) * self.h - time.monotonic()))
+
+    def _run_lockstep(self) -> None:
+        """Step to each time /wpl_twin/clock asks for, then publish the state there."""
+        n = answered = 0
+        while self._running:
+            with self._clock:
+                while self._running and self._clocks <= answered:
+                    self._clock.wait(0.1)
+                target, answered = self._target_steps, self._clocks
+            while n < target and self._running:
+                self._control_step(n * self.h)
+                n += 1
+            self._state_t = n * self.h
+            self._queue_state()
+
+    def _on_clock(self, t_s: float) -> None:
+        with self._clock:
+            self._target_steps = max(self._target_steps, round(t_s / self.h))
+            self._clocks += 1
+            self._clock.notify()
 
     def _enter_torque_mode(self) -> None:
         import dartpy as dart
@@ -331,6 +363,7 @@ class SawyerTwin:
         self._goal_id = None
 
     def _queue_state(self) -> None:
+        t = self._state_t if self.lockstep else None  # lockstep: stamped with the twin time it is the state of
         with self._lock:
             pos, vel, q, dq = self._pos.copy(), self._vel.copy(), self._q.copy(), np.array(self._dq)
         base = pos + self.robot.origin
@@ -339,14 +372,14 @@ class SawyerTwin:
         quat = Rotation.from_matrix(rot).as_quat()  # x, y, z, w
         tau = self._last_tau if self._raw is not None else self.robot.last_torque
         js = {
-            "header": M.header(self.steps),
+            "header": M.header(self.steps, t=t),
             "name": list(JOINT_NAMES),
             "position": q.tolist(),
             "velocity": dq.tolist(),
             "effort": np.asarray(tau).tolist(),
         }
         es = {
-            "header": M.header(self.steps),
+            "header": M.header(self.steps, t=t),
             "pose": {"position": M.vec(base), "orientation": dict(zip("xyzw", map(float, quat)))},
             "twist": {"linear": M.vec(vel), "angular": M.vec(omega)},
             "wrench": {"force": M.vec(self._force), "torque": M.vec((0, 0, 0))},
@@ -450,6 +483,8 @@ class SawyerTwin:
         kind = op.get("op")
         if kind == "subscribe":
             self._subs.setdefault(op["topic"], set()).add(ws)
+            if self.lockstep and op["topic"] in (M.ENDPOINT_STATE, M.JOINT_STATES):
+                self._queue_state()  # the state now: in lockstep it comes only when the time moves
         elif kind == "unsubscribe":
             self._subs.get(op["topic"], set()).discard(ws)
         elif kind in ("advertise", "unadvertise", "set_level", "status"):
@@ -483,6 +518,9 @@ class SawyerTwin:
         if topic == M.TWIN_HUMAN_FORCE:
             with self._lock:
                 self._force = np.array(M.unvec(msg))
+        elif topic == M.TWIN_CLOCK:
+            if self.lockstep:
+                self._on_clock(float(msg["data"]))
         elif topic == M.INTERACTION_COMMAND:
             ok = (
                 msg.get("interaction_control_active", False)

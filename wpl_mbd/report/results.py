@@ -17,6 +17,7 @@ from ..config.scenario import Scenario
 from ..errors import OutputError
 from ..learning import METHOD_NAMES
 from ..runs import atomic
+from ..runs.folder import MANIFEST
 from ..runs.manifest import Manifest
 from ..runs.recording import load_method_run
 from ..runs.stream import recover_unflushed
@@ -59,7 +60,7 @@ def write_results(
 
 def load_runs(folder: str | Path, manifest: Manifest | None = None) -> dict[str, MethodRun]:
     """The MethodRun of every method recorded in ``folder`` (kind ``signals``: one, named "none")."""
-    manifest = manifest or Manifest.read(folder)
+    manifest = manifest or Manifest.load(folder)
     signals = manifest.data["kind"] == "signals"
     return {
         name: load_method_run(folder, None if signals else name, entry)
@@ -68,8 +69,18 @@ def load_runs(folder: str | Path, manifest: Manifest | None = None) -> dict[str,
     }
 
 
-def _scenario(config: dict) -> Scenario:
-    return Scenario.model_validate_json(json.dumps(config["scenario"]))
+def _scenario(folder: Path, config) -> Scenario:
+    """The scenario a run.json's ``config`` holds (OutputError, one line, when it holds none)."""
+    from pydantic import ValidationError
+
+    try:
+        return Scenario.model_validate_json(json.dumps(config["scenario"]))
+    except ValidationError as exc:
+        error = exc.errors()[0]
+        why = f"{'.'.join(map(str, error['loc']))}: {error['msg']}"
+    except (KeyError, TypeError, ValueError):
+        why = 'no "config" ... "scenario" object'
+    raise OutputError(f'{folder / MANIFEST}: its "config" holds no valid scenario ({why}); nothing to rebuild from')
 
 
 def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
@@ -77,7 +88,7 @@ def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
 
     ``status`` is the run's (default: run.json's); ``running`` marks the outputs unfinished."""
     folder = Path(folder)
-    manifest = Manifest.read(folder)
+    manifest = Manifest.load(folder)  # a wpl-mbd run's, listing no path outside the folder
     status = status or manifest.status
     for entry in manifest.data["methods"].values():  # rows a dead writer had handed to the OS only
         if "timeseries" in entry:
@@ -91,16 +102,23 @@ def rebuild(folder: str | Path, status: str | None = None) -> dict[str, dict]:
     for name, run in runs.items():
         if status == "running" and not manifest.data["methods"][name].get("done") and run.error is None:
             run.error = "unfinished: the process ended during this method (killed or crashed)"
-    kind, config = manifest.data["kind"], manifest.data["config"]
+    kind, config = manifest.data["kind"], manifest.data.get("config")
     if kind == "scenario":
-        return write_results(_scenario(config), runs, folder, timeseries=False, status=status)
+        return write_results(_scenario(folder, config), runs, folder, timeseries=False, status=status)
     if kind == "system":
-        scenario = _scenario(config)
+        scenario = _scenario(folder, config)
+        try:
+            system = config["system"]["system"]["name"]  # type: ignore[index]
+        except (KeyError, TypeError):
+            system = None
+        if not isinstance(system, str) or len(runs) != 1:
+            raise OutputError(
+                f'{folder / MANIFEST}: not a system run\'s record (it has one method and "config" ... "system" ... '
+                '"name")'
+            )
         ((method, run),) = runs.items()
         metrics = method_metrics(scenario, run)
-        write_system_results(
-            config["system"]["system"]["name"], run, metrics, scenario.path.geometry(), folder, status, timeseries=False
-        )
+        write_system_results(system, run, metrics, scenario.path.geometry(), folder, status, timeseries=False)
         return {method: metrics}
     return {}  # signals: the time series is the result
 

@@ -123,13 +123,18 @@ class Manifest:
         """The run.json of ``folder``, checked to be a wpl-mbd run's (OutputError, one line, otherwise)."""
         path = Path(folder) / MANIFEST
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except UnicodeDecodeError:
-            raise OutputError(f"{path}: not a wpl-mbd run.json (not UTF-8 text)") from None
-        except ValueError as exc:
-            raise OutputError(f"{path}: not a wpl-mbd run.json (not JSON, e.g. empty or cut: {exc})") from None
+            raw = path.read_bytes()
         except OSError as exc:
             raise OutputError(f"cannot read {path}: {exc.strerror or exc}") from exc
+        try:
+            data = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise OutputError(f"{path}: not a wpl-mbd run.json (not UTF-8 text)") from None
+        except RecursionError:
+            raise OutputError(f"{path}: not a wpl-mbd run.json (JSON nested too deeply)") from None
+        except ValueError as exc:
+            what = "empty" if not raw.strip() else f"not JSON, e.g. cut: {exc}"
+            raise OutputError(f"{path}: not a wpl-mbd run.json ({what})") from None
         problem = manifest_problem(data)
         if problem is not None:
             raise OutputError(f"{path}: not a wpl-mbd run.json ({problem})")

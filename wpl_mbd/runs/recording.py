@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..components.controller import IterationRecord
+from ..errors import OutputError
 from ..learning.methods import IterationSummary
 from .signals import critical
 from .stream import JsonLines, TimeseriesWriter, read_json_lines, read_timeseries
@@ -116,16 +117,73 @@ class MethodRecording:
             raise first
 
 
+RECORD_NUMBERS = ("t_start_s", "t_end_s", "force_function_N")
+RECORD_COUNTS = ("iteration", "waypoints_added", "waypoints_moved")
+RECORD_POINTS = ("waypoints", "waypoints_star", "forces", "next_waypoints")
+
+
+def record_problem(d: dict) -> str | None:
+    """Why ``d`` (a parsed line of ``iterations-<method>.jsonl``) is not an iteration record, or None."""
+    for key in (*RECORD_COUNTS, *RECORD_NUMBERS, *RECORD_POINTS):
+        if key not in d:
+            return f'no "{key}"'
+        value = d[key]
+        if key in RECORD_COUNTS:
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                return f'"{key}" = {value!r} is not a whole number >= 0'
+        elif key in RECORD_NUMBERS:
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                return f'"{key}" = {value!r} is not a number'
+        else:
+            try:
+                ok = isinstance(value, list) and (not value or np.asarray(value, dtype=float).ndim == 2)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                return f'"{key}" is not a list of points (lists of numbers of one length)'
+    return None
+
+
 def load_method_run(folder: str | Path, method: str | None, entry: dict):
-    """The MethodRun recorded in ``folder`` for ``method`` (rows up to the last flush)."""
+    """The MethodRun recorded in ``folder`` for ``method`` (rows up to the last flush); OutputError (one
+    line naming the file, and the line in it) for a file missing or not as the run writes it."""
     from ..assembly.run import MethodRun
     from ..cosim.recorder import Recorder
+    from .folder import MANIFEST
 
     folder = Path(folder)
-    columns, rows = read_timeseries(folder / entry["timeseries"])
-    records = (
-        [record_from_json(d) for d in read_json_lines(folder / entry["iterations"])] if entry.get("iterations") else []
-    )
+    whose = f"method {method}'s" if method else "the run's"
+    manifest = folder / MANIFEST
+    for key in ("force_columns", "position_columns"):
+        names = entry.get(key) or []
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise OutputError(f'{manifest}: "methods" ... "{key}" of {whose} record is not a list of column names')
+    for key, kind, what in (("steps", int, "a whole number"), ("error", str, "a text")):
+        if entry.get(key) is not None and not isinstance(entry[key], kind):
+            raise OutputError(f'{manifest}: "methods" ... "{key}" of {whose} record is not {what} or null')
+    path = folder / entry["timeseries"]
+    if not path.exists():
+        raise OutputError(f"{path}: missing ({MANIFEST} lists it as {whose} time series; nothing to rebuild from)")
+    columns, rows = read_timeseries(path)
+    for key in ("force_columns", "position_columns"):
+        absent = [n for n in entry.get(key) or [] if n not in columns]
+        if absent:
+            raise OutputError(
+                f"{path}, line 1: no column {absent[0]} in the header ({MANIFEST} names it in {whose} {key})"
+            )
+    records = []
+    if entry.get("iterations"):
+        lines = folder / entry["iterations"]
+        if not lines.exists():
+            raise OutputError(f"{lines}: missing ({MANIFEST} lists it as {whose} iteration records)")
+        for number, d in enumerate(read_json_lines(lines), 1):
+            problem = record_problem(d)
+            if problem is not None:
+                raise OutputError(
+                    f"{lines}, line {number}: not an iteration record: {problem}; a record has "
+                    f"{', '.join((*RECORD_COUNTS, *RECORD_NUMBERS, *RECORD_POINTS))}"
+                )
+            records.append(record_from_json(d))
     run = MethodRun(
         method or "none",
         Recorder.from_array(columns, rows),

@@ -9,7 +9,10 @@ Each buffered row is also handed to the operating system at once, as raw float64
 without a chance to flush (SIGKILL, a segfault or ``exit()`` inside an FMU) loses no recorded
 sample, and ``recover_unflushed`` (run by ``wpl-mbd report``) moves those rows into the CSV.
 ``read_timeseries`` reads every complete line, and the unflushed rows after them; a torn last
-line (a kill during a write) is left out. ``JsonLines``: one JSON object per line, written and flushed one by one.
+line (a kill during a write) is left out, anything else the writer does not write (a header not
+beginning with ``time_s``, a line of another width, a cell that is not a number) is an OutputError
+naming the file and the line; ``read_json_lines`` alike. ``JsonLines``: one JSON object per
+line, written and flushed one by one.
 Both list their files in the run.json of the folder they are in before creating them
 (``runs.folder.note_written``); a write that finds the disk full names its file and gives the
 folder's reserve back for the results (``note_disk_full``).
@@ -205,27 +208,109 @@ def recover_unflushed(path: str | os.PathLike) -> int:
 
 
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    """The header and every complete line of a time-series CSV (a cut last line, a kill's, is left out);
+    OutputError naming the file and the line for anything else our writer does not write."""
     import pyarrow as pa
-    import pyarrow.csv as pc
 
-    data = path.read_bytes()
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise OutputError(f"{path}: no such time series (no such file)") from None
+    except OSError as exc:
+        raise OutputError(f"cannot read {path}: {exc.strerror or exc}") from exc
     end = data.rfind(b"\n")
     if end < 0:
         raise OutputError(f"{path}: no header line (an empty or torn time series)")
     header, _, body = data[: end + 1].partition(b"\n")
-    columns = header.decode().split(",")
+    columns = _header(path, header)
     if not body:
         return columns, np.empty((0, len(columns)))
     try:
-        table = pc.read_csv(
-            io.BytesIO(body),
-            read_options=pc.ReadOptions(column_names=columns),
-            convert_options=pc.ConvertOptions(column_types={c: pa.float64() for c in columns}),
-        )
-    except pa.ArrowInvalid as exc:
-        raise OutputError(f"{path}: not a wpl-mbd time series: {exc}") from exc
+        table = _parse_rows(body, columns)
+    except pa.ArrowInvalid:
+        raise OutputError(_bad_row(path, body, columns)) from None
     array = np.column_stack([table.column(i).to_numpy(zero_copy_only=False) for i in range(len(columns))])
     return columns, array.astype(float, copy=False)
+
+
+HEADER_RULE = "a time series' header is time_s, then one column per recorded output, each named once"
+ROW_RULE = (
+    "each line after the header is one row of numbers (nan, inf allowed), only a last line cut by a kill is left out"
+)
+
+
+def _header(path: Path, header: bytes) -> list[str]:
+    try:
+        text = header.decode("utf-8")
+    except UnicodeDecodeError:
+        raise OutputError(f"{path}, line 1: the header is not UTF-8 text; {HEADER_RULE}") from None
+    columns = text.split(",")
+    seen: set[str] = set()
+    for number, name in enumerate(columns, 1):
+        if number == 1 and name != "time_s":
+            problem = f"header {_quote(text)} does not begin with time_s"
+        elif not name.strip():
+            problem = f"column {number} of the header has no name"
+        elif name in seen:
+            problem = f"the header names column {_quote(name)} twice"
+        else:
+            seen.add(name)
+            continue
+        raise OutputError(f"{path}, line 1: {problem}; {HEADER_RULE}")
+    return columns
+
+
+def _parse_rows(body: bytes, columns: list[str]):
+    """The rows as float64 columns: numbers, ``nan``, ``inf`` only (no empty cell, no quotes, no empty line)."""
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    return pc.read_csv(
+        io.BytesIO(body),
+        read_options=pc.ReadOptions(column_names=[str(i) for i in range(len(columns))]),
+        parse_options=pc.ParseOptions(quote_char=False, ignore_empty_lines=False),
+        convert_options=pc.ConvertOptions(
+            column_types={str(i): pa.float64() for i in range(len(columns))},
+            null_values=[],
+            strings_can_be_null=False,
+            quoted_strings_can_be_null=False,
+        ),
+    )
+
+
+def _bad_row(path: Path, body: bytes, columns: list[str]) -> str:
+    """The one-line message naming the first line of ``body`` (whole lines) that does not parse."""
+    import pyarrow as pa
+
+    ends = (np.flatnonzero(np.frombuffer(body, dtype=np.uint8) == 0x0A) + 1).tolist()  # where each line ends
+    lo, hi = 0, len(ends) - 1  # the first bad line is in ends[lo..hi]: bisect on prefixes that parse
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            _parse_rows(body[: ends[mid]], columns)
+            lo = mid + 1
+        except pa.ArrowInvalid:
+            hi = mid
+    line = body[ends[lo - 1] if lo else 0 : ends[lo] - 1]
+    where = f"{path}, line {lo + 2}"  # the header is line 1
+    try:
+        text = line.decode("utf-8")
+    except UnicodeDecodeError:
+        return f"{where}: not UTF-8 text; {ROW_RULE}"
+    cells = text.split(",")
+    if len(cells) != len(columns):
+        fields = f"{len(cells)} field{'s' * (len(cells) != 1)}"
+        return f"{where}: {_quote(text)} has {fields} where the header has {len(columns)}; {ROW_RULE}"
+    for cell, column in zip(cells, columns):
+        try:
+            _parse_rows(cell.encode() + b"\n", ["x"])
+        except pa.ArrowInvalid:
+            return f"{where}, column {column}: {_quote(cell)} is not a number; {ROW_RULE}"
+    return f"{where}: {_quote(text)} is not a row of numbers; {ROW_RULE}"
+
+
+def _quote(text: str, limit: int = 60) -> str:
+    return repr(text if len(text) <= limit else text[: limit - 3] + "...")
 
 
 class JsonLines:
@@ -260,9 +345,38 @@ class JsonLines:
 
 
 def read_json_lines(path: str | os.PathLike) -> list:
-    """Every complete line of a JsonLines file (a torn last line is left out); [] if there is none."""
+    """Every complete line of a JsonLines file (a torn last line, a kill's, is left out); [] if there is none.
+
+    OutputError naming the file and the line for a line that is not one JSON object."""
     path = Path(path)
     if not path.is_file():
         return []
-    data = path.read_text(encoding="utf-8")
-    return [json.loads(line) for line in data[: data.rfind("\n") + 1].splitlines() if line.strip()]
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise OutputError(f"cannot read {path}: {exc.strerror or exc}") from exc
+    rule = "each line is one JSON object, only a last line cut by a kill is left out"
+    out = []
+    for number, line in enumerate(data[: data.rfind(b"\n") + 1].split(b"\n")[:-1], 1):
+        try:
+            obj = json.loads(line.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise OutputError(f"{path}, line {number}: not UTF-8 text; {rule}") from None
+        except RecursionError:
+            raise OutputError(f"{path}, line {number}: JSON nested too deeply; {rule}") from None
+        except ValueError as exc:
+            what = (
+                "an empty line"
+                if not line.strip()
+                else f"not JSON: {getattr(exc, 'msg', exc)} at column {getattr(exc, 'colno', '?')}"
+            )
+            raise OutputError(f"{path}, line {number}: {what}; {rule}") from None
+        if not isinstance(obj, dict):
+            raise OutputError(f"{path}, line {number}: a JSON {_json_type(obj)}, not an object; {rule}")
+        out.append(obj)
+    return out
+
+
+def _json_type(value) -> str:
+    names = {list: "array", str: "string", bool: "boolean", int: "number", float: "number", type(None): "null"}
+    return names.get(type(value), type(value).__name__)
