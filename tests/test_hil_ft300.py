@@ -253,3 +253,24 @@ def test_the_simulator_process_streams_the_force_the_parent_sets():
     finally:
         sim.stop()
     assert not os.path.lexists(path)
+
+
+def test_the_lockstep_simulator_process_sends_one_frame_per_request_and_none_of_its_own():
+    """Lockstep dry runs: each request_frame is one frame with its force, in order; no stream besides."""
+    from wpl_mbd.hil.ft300_sim_process import Ft300SimulatorProcess
+
+    sim = Ft300SimulatorProcess(seed=3, lockstep=True)
+    path = sim.start()
+    try:
+        drv = Ft300(path).open()
+        try:
+            for k, force in enumerate([(1.0, -2.0, 3.0), (0.25, 0.5, -0.75), (0.0, 0.0, 10.0)], start=1):
+                sim.request_frame(force)
+                assert wait_for(lambda k=k: drv.parser.good_frames == k)
+                assert drv.latest().force_N == pytest.approx(force, abs=1e-12)
+            time.sleep(0.1)  # a stream of its own would bring ~10 frames meanwhile
+            assert drv.parser.good_frames == 3
+        finally:
+            drv.close()
+    finally:
+        sim.stop()

@@ -167,60 +167,59 @@ def test_twin_rejects_other_gains(twin):
     assert wait_for(lambda: (tw.last_command() or {}).get("kind") == "interaction_rejected")
 
 
-def _cosim_waypoints(iterations=3):
+def _cosim_records(iterations=3):
     path = SYSTEMS / "hil-sawyer-cosim.toml"
     spec, _ = load_system_file(path)
     built = BuiltSystem(spec, path, load_scenario(REHEARSAL), None, iterations)
     run = built.run()
     assert run.error is None
-    return [r.summary.next_waypoints for r in run.records]
+    return [r.summary for r in run.records]
 
 
-def run_timing(log: dict, step_s: float) -> dict:
-    """The run's timing from its own log, over the points where the controller was learning: the
-    loop's largest lateness (waking after the point was due: ``wall_s - t_s``) and the 99th
-    percentile of the age of the data it read (the older of the sensor frame and the robot state)."""
-    rows, cols = log["samples"], log["columns"]
-    learning = rows[:, 2 + cols.index("controller.learning")] == 1.0
-    late = (rows[:, 1] - rows[:, 0])[learning]
-    ages = np.maximum(rows[:, 2 + cols.index("sensor.frame_age_s")], rows[:, 2 + cols.index("robot.endpoint_age_s")])[
-        learning
-    ]
-    late_max, age_p99 = float(late.max()), float(np.percentile(ages, 99))
-    # the co-simulation reads both one step old; the dry run's are at most one step more when it keeps time
-    kept = late_max < step_s and age_p99 <= 2 * step_s
-    return {"late_max_ms": late_max * 1e3, "age_p99_ms": age_p99 * 1e3, "kept_real_time": kept}
-
-
-def test_dry_run_learns_the_cosimulated_waypoints(tmp_path):
+def test_lockstep_dry_run_learns_the_cosimulated_waypoints(tmp_path):
+    """The dry run in lockstep (docs/hil.md): the FT300 simulator sends one frame per point and the
+    twin steps to each point's time, and the loop waits for both, so what the learner sees does
+    not depend on the machine's load. On the wall clock a loaded machine holds the loop, the twin
+    or the simulator off the CPU for up to hundreds of ms (measured with two CPU-bound processes
+    on the 2 cores: data 0.33 s old at the 99th percentile), the forces at the f_tau crossings
+    come from other samples, Adam re-plans differently and a waypoint ends up to 27 mm away from
+    the co-simulation's: no tolerance both holds there and still tests the learning."""
     built = load_bench(
-        SYSTEMS / "hil-sawyer.toml", dry_run=True, iterations=3, scenario=str(REHEARSAL), overrides=relaxed()
+        SYSTEMS / "hil-sawyer.toml",
+        dry_run=True,
+        iterations=3,
+        scenario=str(REHEARSAL),
+        overrides=relaxed(),
+        lockstep=True,
     )
     summary = run_bench(built, tmp_path, yes=True, dry_run=True, say=lambda *_: None)
     assert summary["error"] is None and summary["iterations"] == 3, summary["error"]
     log = read_log(tmp_path / "run.mcap")
     assert log["complete"] and not log["events"]
-    dry = [np.array(it["next_waypoints"]) for it in log["iterations"]]
-    ref = _cosim_waypoints()
-    # docs/hil.md, "Dry run against the co-simulation": half an Adam step while the run kept real
-    # time. A learning decision that differs (an f_tau crossing one sample off) moves a waypoint by
-    # ~alpha; below alpha/2 every decision matched and only the step sizes differ (timing changes
-    # the forces they see). On a loaded machine the loop, the twin or the simulator is held off the
-    # CPU for tens to hundreds of ms (the run's own log says how long): the force at a crossing is
-    # then several samples off and one decision may differ, so the tolerance is alpha.
-    alpha = load_scenario(REHEARSAL).adam.alpha_m
-    timing = run_timing(log, built.spec.system.step_s)
-    tolerance = alpha / 2 if timing["kept_real_time"] else alpha
+    dry = log["iterations"]
+    ref = _cosim_records()
     assert len(dry) == len(ref) == 3
-    for d, r in zip(dry, ref):
-        assert d[:, 0] == pytest.approx(r[:, 0], abs=1e-12)  # only y is learned
-        assert np.max(np.abs(d[:, 1] - r[:, 1])) < tolerance, (d[:, 1], r[:, 1], timing)
+    # docs/hil.md, "Dry run against the co-simulation": the same learning decisions (Adam's re-plans
+    # and moves in every iteration); then only the step sizes differ, by less than half an Adam step
+    tolerance = load_scenario(REHEARSAL).adam.alpha_m / 2
+    for it, r in zip(dry, ref):
+        assert (it["waypoints_added"], it["waypoints_moved"]) == (r.waypoints_added, r.waypoints_moved)
+        d = np.array(it["next_waypoints"])
+        assert d[:, 0] == pytest.approx(r.next_waypoints[:, 0], abs=1e-12)  # only y is learned
+        assert np.max(np.abs(d[:, 1] - r.next_waypoints[:, 1])) < tolerance, (d[:, 1], r.next_waypoints[:, 1])
     # and both learned the path: y = 0.5 + 0.03 sin(pi x / 0.1) at the waypoints' x
-    for learned in (dry[-1], ref[-1]):
+    for learned in (np.array(dry[-1]["next_waypoints"]), ref[-1].next_waypoints):
         desired = 0.5 + 0.03 * np.sin(np.pi * learned[:, 0] / 0.1)
-        assert np.max(np.abs(learned[:, 1] - desired)) < 0.5 * np.max(np.abs(0.5 - desired)), timing
+        assert np.max(np.abs(learned[:, 1] - desired)) < 0.5 * np.max(np.abs(0.5 - desired))
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert len(metrics["methods"]["proposed"]["iterations"]) == 3
+
+
+def test_lockstep_needs_a_dry_run():
+    from wpl_mbd.errors import WplError
+
+    with pytest.raises(WplError, match="--lockstep steps the simulator and the twin with the loop: it needs --dry-run"):
+        load_bench(SYSTEMS / "hil-sawyer.toml", dry_run=False, lockstep=True)
 
 
 @pytest.mark.parametrize(

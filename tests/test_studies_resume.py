@@ -155,7 +155,8 @@ def _assert_interrupted(
     assert stdout == ""  # no "finished" line: it was interrupted
     done = _finished(out)
     if "before any case ran" not in lines[0]:
-        assert lines[0].endswith("run the same command to resume")
+        # a resume, or (the cases all done, interrupted in the summary) the command that writes the summary
+        assert lines[0].endswith(("run the same command to resume", "--summarize` writes it")), lines[0]
         assert f": {len(done)} of {n_cases} cases are in " in lines[0]
     if done:
         table = read_dataset(out)  # readable, each file whole

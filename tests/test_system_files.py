@@ -162,7 +162,8 @@ def test_fmu_parameter_that_does_not_exist_is_named(tmp_path, lag_fmu):  # noqa:
     with pytest.raises(ConfigError) as info:
         load_system(path)
     assert str(info.value) == (
-        f"{path}: components.b.parameters.TT = 0.2: not a parameter of FMU 'lag'; parameters: ['T', 'y0', 't_end']"
+        f"{path}: components.b.parameters.TT = 0.2: not a parameter of FMU 'lag'; parameters: ['T', 'y0', 't_end']; "
+        "did you mean T?"
     )
 
 

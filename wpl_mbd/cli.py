@@ -232,6 +232,13 @@ def cmd_check(args) -> int:
     if args.file.lower().endswith(".fmu"):  # an FMU file on its own
         print(fmu_summary(args.file, native=not args.no_native))
         return 0
+    from .studies.spec import is_study_file
+
+    if is_study_file(args.file):  # expanded and pre-built as `sweep` does; its case count
+        from .studies.cases import check_study
+
+        print(check_study(args.file, args.max_cases, args.max_steps))
+        return 0
     path = resolve_scenario(args.file)
     if scenario_or_system(args.file) == "scenario":
         scenario = load_scenario(args.file)
@@ -514,8 +521,8 @@ def cmd_sweep(args) -> int:
         if args.scheduler:  # a bad address is an error before the study is built
             from .studies.executors import DaskCluster
 
-            DaskCluster(args.scheduler, args.workers)
-        study = expand(args.study)  # validated and pre-built before any case runs
+            DaskCluster(args.scheduler, args.workers).reach()  # and a scheduler that does not answer
+        study = expand(args.study, max_cases=args.max_cases)  # validated and pre-built before any case runs
         out = Path(args.out or f"results/studies/{study.name}")
         if args.summarize:
             from .studies.summary import write_summary
@@ -565,6 +572,18 @@ def _overwrite_option(p, text: str | None = None) -> None:
         help=text
         or "clear --out first when it holds another run's files: those its run.json lists (the default "
         "folder is replaced by a re-run of the same command anyway); a folder with any other file is refused",
+    )
+
+
+def _max_cases_option(p) -> None:
+    from .studies.cases import DEFAULT_MAX_CASES
+
+    p.add_argument(
+        "--max-cases",
+        type=int,
+        metavar="N",
+        help=f"refuse a study of more than N cases (default {DEFAULT_MAX_CASES:,}); the count is computed "
+        "before the cases are expanded",
     )
 
 
@@ -684,12 +703,15 @@ def build_parser() -> argparse.ArgumentParser:
         "check",
         help="validate a scenario or system file, print its step budget",
         description="Validate FILE (a scenario file, a system file with its scenario, whose "
-        "components are built but not run, or an .fmu file) and print the expected steps and record "
+        "components are built but not run, an .fmu file, or a study file: expanded and pre-built as "
+        "`sweep` does, its case count printed) and print the expected steps and record "
         "size; exit status 2 with a one-line error naming the file and key otherwise. An FMU's "
         "binary is loaded (in a child process) and initialised once with the file's parameters: "
         "that runs its code; --no-native checks it statically only (docs/components.md).",
     )
-    p.add_argument("file", metavar="FILE", help="scenario file, scenario name or system file, or an .fmu file")
+    p.add_argument(
+        "file", metavar="FILE", help="scenario file, scenario name or system file, an .fmu file, or a study file"
+    )
     p.add_argument(
         "--no-native",
         action="store_true",
@@ -697,6 +719,7 @@ def build_parser() -> argparse.ArgumentParser:
         "platform binary present or sources listed, parameters against declared ranges",
     )
     _max_steps_option(p)
+    _max_cases_option(p)
     progress_.add_option(p)
     p.set_defaults(func=cmd_check)
 
@@ -817,6 +840,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     progress_.add_option(p)
     _max_steps_option(p)
+    _max_cases_option(p)
     p.set_defaults(func=cmd_sweep)
 
     from .hil.cli import add_parser as add_hil_parser
@@ -837,6 +861,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--iterations = {args.iterations}: must be in [1, 1000]")
     if getattr(args, "max_steps", None) is not None and args.max_steps < 1:
         parser.error(f"--max-steps = {args.max_steps}: must be >= 1")
+    if getattr(args, "max_cases", None) is not None and args.max_cases < 1:
+        parser.error(f"--max-cases = {args.max_cases}: must be >= 1")
     if getattr(args, "users", None) is not None and not 1 <= args.users <= 64:
         parser.error(f"--users = {args.users}: must be in [1, 64]")
     for name in ("workers", "limit"):

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
 from ..components.protocol import Component, ComponentDescription, Port
+from ..config.loading import did_you_mean
 from ..config.values import check_parameters as check_value_types
 from ..errors import ConfigError
 
@@ -249,7 +250,10 @@ def check_parameters(
             raise ConfigError(file, f"{where}.{key}", value, f"renamed to {renamed[key]}")
         if port is None:
             raise ConfigError(
-                file, f"{where}.{key}", value, note or f"not a parameter of {what}; parameters: {list(ports)}"
+                file,
+                f"{where}.{key}",
+                value,
+                (note or f"not a parameter of {what}; parameters: {list(ports)}") + did_you_mean(key, ports),
             )
         if port.min is None and port.max is None:
             continue

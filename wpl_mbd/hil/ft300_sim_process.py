@@ -91,7 +91,8 @@ class _SharedForceSimulator(Ft300Simulator):
 
 
 def _serve(path: str, rate_Hz: float, seed: int, shared, ready, stop, parent: int, lockstep: bool = False) -> None:
-    sim = _SharedForceSimulator(shared, lockstep, link=path, rate_Hz=rate_Hz, seed=seed)
+    # lockstep: a frame only when asked for, looked for every 1 ms (the loop waits for it)
+    sim = _SharedForceSimulator(shared, lockstep, link=path, rate_Hz=1000.0 if lockstep else rate_Hz, seed=seed)
     sim.start()
     ready.send(sim.path)
     ready.close()

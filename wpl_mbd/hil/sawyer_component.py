@@ -151,6 +151,17 @@ class _Latest:
             return (self.count - 1) / max(1e-9, self.arrival_s - self.first_s)
 
 
+def _no_delay(proto) -> None:
+    """TCP_NODELAY on roslibpy's socket. Autobahn means to set it but does so before the option is
+    known (and swallows the error), so Nagle stays on: a point's second small message (the segment
+    after the heartbeat, the clock after the force) waited for the robot's delayed ACK, up to 40 ms
+    (measured against the twin: p90 42 ms from send to receipt, 0.3 ms with the option)."""
+    try:
+        proto.transport.setTcpNoDelay(True)
+    except Exception:  # not a TCP transport
+        pass
+
+
 class SawyerComponent(Component):
     description = DESCRIPTION
 
@@ -205,6 +216,7 @@ class SawyerComponent(Component):
             self.ros.run(timeout=timeout_s)
         except Exception as exc:
             raise ComponentError(self.name, None, f"cannot reach rosbridge at {self.url}: {exc}") from None
+        self.ros.factory.on_ready(_no_delay)
         self._topics = {}
         for topic, cb in ((M.ENDPOINT_STATE, self._endpoint), (M.JOINT_STATES, self._joints)):
             t = roslibpy.Topic(self.ros, topic, M.TYPES[topic], queue_length=1)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -131,12 +132,63 @@ def _column_type(key: str, values: list, file: str, where: str) -> str:
     )
 
 
-def expand(path: str | Path, edit=None) -> Study:
-    """Load, validate and expand a study file into its cases (in a fixed order)."""
+#: The most cases a study may expand to unless ``max_cases`` (``--max-cases``) says more: every case is
+#: a dict in memory (about BYTES_PER_CASE) before the first one runs, and is listed in run.json.
+DEFAULT_MAX_CASES = 100_000
+#: The memory of one expanded case (measured on a two-factor study; more keys, more bytes), and its time.
+BYTES_PER_CASE = 2_500
+SECONDS_PER_CASE = 50e-6
+
+
+def size_text(spec: StudyFile) -> str:
+    """``a x b x ...`` with the factor each number comes from: how the study's case count is made."""
+    return " x ".join(f"{n:,} ({name})" for name, n in spec.sizes())
+
+
+def check_size(spec: StudyFile, file: str, max_cases: int | None = None) -> int:
+    """The study's number of cases, computed from its factors before any is expanded; a ConfigError
+    (one line with the figures) above ``max_cases`` (default DEFAULT_MAX_CASES)."""
+    n = math.prod(k for _, k in spec.sizes())
+    limit = DEFAULT_MAX_CASES if max_cases is None else max_cases
+    if n > limit:
+        given = "the default limit" if max_cases is None else "the limit of --max-cases"
+        raise ConfigError(
+            file,
+            "<cases>",
+            None,
+            f"{n:,} cases = {size_text(spec)}: more than {limit:,} ({given}); expanding them would take about "
+            f"{_size(n * BYTES_PER_CASE)} of memory and {_duration(n * SECONDS_PER_CASE)} before the first case "
+            f"runs: give --max-cases {n} to run them all, or fewer values",
+        )
+    return n
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if nbytes < 1000 or unit == "TB":
+            return f"{nbytes:.0f} {unit}" if unit == "B" else f"{nbytes:.1f} {unit}"
+        nbytes /= 1000
+    raise AssertionError  # the loop returns at "TB"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 1:
+        return "less than a second"
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.0f} h"
+
+
+def expand(path: str | Path, edit=None, max_cases: int | None = None) -> Study:
+    """Load, validate and expand a study file into its cases (in a fixed order); more than ``max_cases``
+    (default DEFAULT_MAX_CASES) is refused before any is expanded (:func:`check_size`)."""
     from ..config.system_file import load_system_file
 
     spec, system_file = load_study_file(path, edit)
     file = str(resolve_study(path))
+    count = check_size(spec, file, max_cases)
     base, _ = load_system_file(system_file)
     names = set(base.components)
     for reserved in ("scenario", "system", "swap"):
@@ -193,11 +245,13 @@ def expand(path: str | Path, edit=None) -> Study:
             if f.labels is not None:
                 labels["label:" + ",".join(f.keys)] = f.labels[i]
         combos.append((values, labels))
+    shared = _shared(spec)  # the same in every case: one object, not one per case
     for r in range(spec.repetitions.count):  # repetition-major: the first cases cover every combination once
         seeds = repetition_seeds(spec.repetitions.seed, r, spec.repetitions.seed_keys)
         for values, labels in combos:
             jittered = jitter_values(spec.repetitions.seed, r, spec.repetitions.jitter, values)
-            cases.append(_case(len(cases), r, values, labels, seeds, jittered, spec, system_file, names))
+            cases.append(_case(len(cases), r, values, labels, seeds, jittered, spec, system_file, shared))
+    assert len(cases) == count  # check_size computes what this expands
     digest = hashlib.sha256(json.dumps([c["content"] for c in cases], sort_keys=True).encode()).hexdigest()[:16]
     study = Study(Path(file), spec, system_file, factors, cases, digest)
     preflight(study)
@@ -213,7 +267,7 @@ def _case(
     jittered: dict,
     spec: StudyFile,
     system_file: Path,
-    components: set[str],
+    shared: dict,
 ) -> dict:
     meta = spec.study
     method, iterations = meta.method, meta.iterations
@@ -233,7 +287,7 @@ def _case(
             scenario_overrides[k.removeprefix("scenario.")] = v
         else:
             overrides[k] = v
-    swap_specs = {comp: spec.swaps[comp][opt].model_dump(mode="json", by_alias=True) for comp, opt in swaps.items()}
+    swap_specs = {comp: shared["swaps"][comp][opt] for comp, opt in swaps.items()}
     content = {
         "system_file": str(system_file),
         "method": method,
@@ -253,9 +307,21 @@ def _case(
         "seeds": seeds,
         "jittered": {f"{k}@repetition": v for k, v in jittered.items()},
         "content": content,
-        "metrics": list(meta.metrics),
+        "metrics": shared["metrics"],
         "timeseries": meta.timeseries,
+        "analysis": shared["analysis"],
+    }
+
+
+def _shared(spec: StudyFile) -> dict:
+    """What every case holds the same (read only): the metrics, the analysis, each swap option's dump."""
+    return {
+        "metrics": list(spec.study.metrics),
         "analysis": spec.analysis.model_dump(mode="json"),
+        "swaps": {
+            comp: {name: opt.model_dump(mode="json", by_alias=True) for name, opt in options.items()}
+            for comp, options in spec.swaps.items()
+        },
     }
 
 
@@ -340,6 +406,19 @@ def _release(built) -> None:
             comp.terminate()
         except Exception:
             pass
+
+
+def check_study(path: str | Path, max_cases: int | None = None, max_steps: int | None = None) -> str:
+    """``wpl-mbd check STUDY``: expand and pre-build the study (as ``sweep`` does before any case runs),
+    check its step budgets; the line saying what it is, with its case count."""
+    study = expand(path, max_cases=max_cases)
+    check_budgets(study, max_steps)
+    structures = len({json.dumps(c["content"]["swaps"], sort_keys=True) for c in study.cases})
+    return (
+        f"{study.file}: valid study file '{study.name}': {len(study.cases):,} cases = {size_text(study.spec)}; "
+        f"{structures} structure(s) built without running, every case within the step budget; "
+        f"`wpl-mbd sweep` writes results/studies/{study.name}/"
+    )
 
 
 def check_budgets(study: Study, limit: int | None = None) -> None:

@@ -38,7 +38,7 @@ def sweep_command(
     folder is claimed from the set-up's end to the summary's (``sweep.study_folder``: ``command``
     holds its lock; ``overwrite`` clears another study's or another run's files first)."""
     with sweep_signals() as signals:
-        where: dict = {}
+        where: dict = {"summarize": _summarize_command(command)}
         try:
             checkpoint("setup")
             prepared = setup()
@@ -49,7 +49,7 @@ def sweep_command(
             from .sweep import study_folder
 
             with study_folder(study, out, command, overwrite):
-                return _run_and_summarize(study, out, workers, scheduler, limit, progress, retry_failed, signals)
+                return _run_and_summarize(study, out, workers, scheduler, limit, progress, retry_failed, signals, where)
         except KeyboardInterrupt as exc:
             return _interrupted(signals, exc, where)
         except Exception as exc:
@@ -67,6 +67,7 @@ def _run_and_summarize(
     progress: bool | Progress,
     retry_failed: bool,
     signals: SweepSignals,
+    where: dict,
 ) -> int:
     from .summary import write_summary
     from .sweep import run_study
@@ -74,8 +75,10 @@ def _run_and_summarize(
     outcome = run_study(
         study, out, workers=workers, scheduler=scheduler, limit=limit, progress=progress, retry_failed=retry_failed
     )
+    where["summary"] = "started"  # an interrupt from here on leaves summary.md missing or out of date
     checkpoint("summary")
     path = write_summary(study, out)
+    where["summary"] = "written"
     checkpoint("summary-written")
     line = (
         f"{study.name}: {outcome.total} cases, {outcome.skipped} already done, {outcome.ran} run now, "
@@ -85,6 +88,16 @@ def _run_and_summarize(
     signals.check()  # a signal whose exception was lost on the way (inside a finalizer) ends it here
     print(line, flush=True)
     return 1 if outcome.failed else 0
+
+
+def _summarize_command(command: list[str] | None) -> str | None:
+    """The command that writes the summary of ``command``'s folder (``command`` with ``--summarize``, quoted);
+    None when ``command`` is not a sweep."""
+    import shlex
+
+    if not command or len(command) < 2 or command[1] != "sweep":
+        return None
+    return f"`{shlex.join([*command, *([] if '--summarize' in command else ['--summarize'])])}`"
 
 
 def _interrupted(signals: SweepSignals, exc: BaseException, where: dict) -> int:
@@ -99,6 +112,12 @@ def _interrupted(signals: SweepSignals, exc: BaseException, where: dict) -> int:
         else:
             done = len(Dataset(out, study).done())
             text = f"{done} of {len(study.cases)} cases are in {out / 'cases'}; run the same command to resume"
+            if where.get("summary") == "started":  # the cases are done, their summary is not
+                again = where.get("summarize") or "the same command"
+                text = (
+                    f"{done} of {len(study.cases)} cases are in {out / 'cases'}, but {out / 'summary.md'} was not "
+                    f"written (or is not up to date): {again} writes it"
+                )
         name = signals.signal_name or getattr(exc, "signal_name", None)
         print(interrupted_message(name, text), file=sys.stderr, flush=True)
     return EXIT_INTERRUPTED

@@ -190,6 +190,122 @@ def check_tls(address: str, where: str) -> None:
             raise ConfigError(where, key, value, "no such file (a PEM file for the scheduler's TLS)")
 
 
+#: How long the client tries to reach the scheduler unless Dask's config sets CONNECT_KEY (Dask's own
+#: default, 30 s, is long to wait for a mistyped address): docs/studies.md, "On a cluster"
+CONNECT_TIMEOUT_S = 10.0
+CONNECT_KEY = "distributed.comm.timeouts.connect"
+
+
+def connect_timeout() -> float:
+    """Seconds to try to reach the scheduler: CONNECT_KEY when set (a Dask config file given to --scheduler,
+    Dask's own config files, ``DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT``), else CONNECT_TIMEOUT_S."""
+    import dask
+    from dask.utils import parse_timedelta
+
+    value = dask.config.get(CONNECT_KEY, None)
+    default = dask.config.get(CONNECT_KEY, None, config=dask.config.merge(*dask.config.defaults))
+    user = dask.config.get(CONNECT_KEY, None, config=dask.config.collect())  # files and DASK_* variables
+    if value is None or (value == default and user is None):
+        return CONNECT_TIMEOUT_S
+    return float(parse_timedelta(value, default="s"))
+
+
+def check_reachable(address: str) -> None:
+    """One TCP connection to a ``tcp://`` or ``tls://`` scheduler within :func:`connect_timeout`; a WplError
+    (one line: refused, unknown host, no answer) when it fails (Dask itself would retry until its timeout,
+    then raise)."""
+    import socket
+
+    from ..errors import ConfigError, WplError
+
+    scheme, _, rest = address.partition("://")
+    if scheme not in ("tcp", "tls"):
+        return
+    host, sep, port = rest.rstrip("/").rpartition(":")
+    host = host.strip("[]")  # [::1]:8786
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError("<command line>", "--scheduler", address, "a scheduler address is SCHEME://HOST:PORT")
+    timeout = connect_timeout()
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+        reason = _handshake(address, timeout)  # something listens there: is it a Dask scheduler?
+    except TimeoutError:
+        reason = f"no answer within {timeout:g} s (Dask's {CONNECT_KEY} sets how long to wait)"
+    except socket.gaierror as exc:
+        reason = f"unknown host {host!r} ({exc.strerror})"
+    except OSError as exc:
+        reason = (exc.strerror or str(exc)).lower()  # connection refused, network is unreachable
+    if reason is not None:
+        raise WplError(f"cannot reach the Dask scheduler at {address}: {reason}")
+
+
+def _handshake(address: str, timeout: float) -> str | None:
+    """Dask's connection handshake with ``address`` within ``timeout`` (Dask waits for the peer's answer
+    without a limit: a port of another service that never answers would hang the client); None when it
+    answered, else why not. In a thread of its own, with its own event loop (the caller may have one)."""
+    import asyncio
+    import threading
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    outcome: dict[str, BaseException | None] = {}
+
+    async def probe() -> None:
+        args = Security().get_connection_args("client")
+        comm = await asyncio.wait_for(connect(address, timeout=timeout, **args), timeout)
+        await comm.close()
+
+    def target() -> None:
+        try:
+            asyncio.run(probe())
+            outcome["error"] = None
+        except BaseException as exc:  # reported by the caller
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=target, name="wpl-mbd-dask-handshake", daemon=True)
+    thread.start()
+    thread.join(timeout + 1.0)
+    if "error" not in outcome or isinstance(outcome["error"], (TimeoutError, asyncio.TimeoutError)):
+        return (
+            f"a connection opens but no Dask scheduler answers within {timeout:g} s (another service's port?); "
+            f"Dask's {CONNECT_KEY} sets how long to wait"
+        )
+    exc = outcome["error"]
+    return None if exc is None else _first_line(exc)
+
+
+def _first_line(exc: BaseException) -> str:
+    """An exception of Dask's in one line, without its ``in <TCP (closed) ...>:`` prefix."""
+    import re
+
+    text = (str(exc).strip().splitlines() or [""])[0]
+    text = re.sub(r"^in <[^>]*>: ", "", text)
+    return text or type(exc).__name__
+
+
+def _written_address(path: str) -> str:
+    """The address a scheduler file holds, or "" (Dask says what is wrong with the file)."""
+    try:
+        written = json.loads(Path(path).read_text()).get("address", "")
+    except (OSError, ValueError, AttributeError):
+        return ""
+    return written if isinstance(written, str) else ""
+
+
+def _connect(address: str, client: Callable[[], Any]):
+    """``client()``, or a WplError (one line) when Dask cannot connect in time (or the TLS handshake fails)."""
+    from ..errors import WplError
+
+    try:
+        return client()
+    except OSError as exc:  # Dask's "Timed out trying to connect to ... after 10 s", ssl errors
+        raise WplError(
+            f"cannot connect to the Dask scheduler at {address}: {_first_line(exc)} "
+            f"(Dask's {CONNECT_KEY} sets how long to wait)"
+        ) from None
+
+
 class DaskCluster:
     """A Dask distributed cluster: ``local`` (a LocalCluster of ``workers``), ``tcp://host:port`` or
     ``tls://host:port``, a scheduler file (``.json``, from ``dask scheduler --scheduler-file``) or a
@@ -256,22 +372,40 @@ class DaskCluster:
                 )
             return Client(self._cluster)
         if a.endswith(".json"):
-            try:
-                written = json.loads(Path(a).read_text()).get("address", "")
-            except (OSError, ValueError, AttributeError):
-                written = ""  # Dask says what is wrong with the file
-            if isinstance(written, str):
+            written = _written_address(a)
+            if written:
                 check_tls(written, a)
-            return Client(scheduler_file=a)
+                check_reachable(written)
+            return _connect(written or a, lambda: Client(scheduler_file=a, timeout=connect_timeout()))
         if a.endswith((".yaml", ".yml")):
             import dask
 
             address = self._config_address(a)  # a mapping with scheduler-address, or a ConfigError
             self._settings.enter_context(dask.config.set(flat_config(self._config_of(a))))  # Security() reads tls.*
             check_tls(address, a)
-            return Client(address)
+            check_reachable(address)
+            return _connect(address, lambda: Client(address, timeout=connect_timeout()))
         check_tls(a, "<command line>")
-        return Client(a)
+        check_reachable(a)
+        return _connect(a, lambda: Client(a, timeout=connect_timeout()))
+
+    def reach(self) -> None:
+        """The scheduler answers a TCP connection (:func:`check_reachable`, with a Dask config file's
+        settings): for the set-up, so a wrong or stopped one is one line before anything is written."""
+        import dask
+
+        a = self.address
+        if a == "local":
+            return
+        if a.endswith(".json"):
+            address, settings = _written_address(a), {}
+        elif a.endswith((".yaml", ".yml")):
+            address, settings = self._config_address(a), flat_config(self._config_of(a))
+        else:
+            address, settings = a, {}
+        if address:
+            with dask.config.set(settings):
+                check_reachable(address)
 
     def describe(self) -> str:
         return f"Dask cluster {self.address}" + (f" ({self.workers} workers)" if self.address == "local" else "")

@@ -20,7 +20,7 @@ from pydantic import ConfigDict, Field, field_validator, model_validator
 
 from ..config.loading import Array, Strict, read_toml, validate
 from ..config.system_file import ConnectionCfg
-from ..config.values import ordered_interval
+from ..config.values import check_name, ordered_interval
 from ..errors import ConfigError
 
 Scalar = bool | int | float | str
@@ -50,6 +50,11 @@ class StudyMeta(Strict):
     iterations: int | None = Field(default=None, ge=1, le=1000)  # default: the system's
     metrics: Annotated[tuple[str, ...], Array] = Field(min_length=1)
     timeseries: bool = False  # keep each case's recorded signals (timeseries/case-*.parquet)
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, value: str) -> str:
+        return check_name(value)  # it names the default output folder results/studies/<name>
 
     @field_validator("metrics")
     @classmethod
@@ -307,6 +312,18 @@ class StudyFile(Strict):
                 raise ValueError(f"swaps.{comp} has no option")
         return value
 
+    def sizes(self) -> list[tuple[str, int]]:
+        """The number of points of each factor, and the repetitions: the study's cases are their product
+        (``cases.expand``), known here without expanding anything."""
+        out = [
+            (f"vary[{i}]", v.grid.num if v.grid is not None else len(v.values or ())) for i, v in enumerate(self.vary)
+        ]
+        if self.sample is not None:
+            out.append(("sample.count", self.sample.count))
+        out += [(f"swaps.{comp}", len(options)) for comp, options in self.swaps.items()]
+        out.append(("repetitions.count", self.repetitions.count))
+        return out
+
 
 def study_dir() -> Path:
     """The project's ``models/studies/`` folder."""
@@ -320,6 +337,17 @@ def resolve_study(name_or_path: str | Path) -> Path:
     if p.suffix == ".toml" or p.exists() or len(p.parts) > 1:
         return p
     return study_dir() / f"{p.name}.toml"
+
+
+def is_study_file(path: str | Path) -> bool:
+    """Whether ``path`` is a readable TOML file with a ``[study]`` table (``wpl-mbd check`` takes one too)."""
+    p = Path(path)
+    if p.suffix != ".toml" or not p.is_file():
+        return False
+    try:
+        return isinstance(read_toml(p).get("study"), dict)
+    except ConfigError:
+        return False
 
 
 def load_study_file(path: str | Path, edit=None) -> tuple[StudyFile, Path]:

@@ -17,14 +17,14 @@ import numpy as np
 from ..learning.ilc import ilc_contraction
 from ..runs.atomic import replacing, write_text
 from .cases import Study
-from .dataset import read_dataset
+from .dataset import Dataset
 
 CRITERIA = ("force_function_zero", "mean_path_error")
 
 
 def case_rows(study: Study, out: Path) -> list[dict]:
     """One dict per finished case: its columns plus ``rows`` (its iterations, in order)."""
-    table = read_dataset(out)
+    table = Dataset(out, study).read()  # a damaged case file is moved aside and left out (its one line)
     by_case: dict[str, dict] = {}
     for row in table.to_pylist():
         case = by_case.setdefault(row["case_id"], {k: v for k, v in row.items()} | {"rows": []})
@@ -399,6 +399,7 @@ def _save(fig, path: Path, dpi: int) -> None:
 def write_summary(study: Study, out: str | Path) -> Path:
     """summary.md and the figures of the study's dataset in ``out``; returns the summary's path."""
     out = Path(out)
+    Dataset(out, study).check_recorded(required=True)  # this study's folder (one line otherwise)
     cases = case_rows(study, out)
     figs: list[str] = []
     fig_dir = out / "figures"
