@@ -201,10 +201,24 @@ def test_a_missing_certificate_file_is_one_line(cluster, tmp_path, capsys):
 
 
 def test_a_client_without_a_certificate_is_refused(cluster):
-    """Mutual TLS: reaching the scheduler's port is not enough to submit code to its workers."""
-    from distributed import Client, Security
+    """Mutual TLS: reaching the scheduler's port is not enough to submit code to its workers. A TLS
+    client that trusts the CA but shows no certificate of its own (Python's ssl, not Dask, which
+    refuses to try) completes no exchange: the scheduler ends the connection."""
+    import socket
+    import ssl
 
     sched_file, pki = cluster
     address = json.loads(sched_file.read_text())["address"]
-    with pytest.raises((OSError, TimeoutError)):
-        Client(address, security=Security(tls_ca_file=str(pki["ca"]), require_encryption=True), timeout="10s")
+    host, port = address.removeprefix("tls://").rsplit(":", 1)
+    ctx = ssl.create_default_context(cafile=str(pki["ca"]))
+    ctx.check_hostname = False
+    with socket.create_connection((host, int(port)), timeout=30) as raw:
+        with pytest.raises((ssl.SSLError, ConnectionError)):  # e.g. SSLEOFError: closed in the handshake
+            with ctx.wrap_socket(raw, server_hostname=host) as tls:
+                tls.sendall(b"\x00" * 8)  # TLS 1.3 checks the client's certificate after the handshake
+                if tls.recv(1) == b"":  # closed without a word: refused as well
+                    raise ConnectionResetError("the scheduler closed the connection")
+    # and with the certificate the same handshake succeeds (the check above is the certificate's)
+    ctx.load_cert_chain(str(pki["cert"]), str(pki["key"]))
+    with socket.create_connection((host, int(port)), timeout=30) as raw, ctx.wrap_socket(raw, server_hostname=host):
+        pass

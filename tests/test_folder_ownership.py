@@ -495,6 +495,7 @@ OPS = st.one_of(
     st.tuples(st.just("remove user"), st.integers(0, 1)),
     st.tuples(st.just("kill"), st.integers(0, 1), st.floats(0.0, 0.25), st.booleans()),
     st.tuples(st.just("sweep"), st.integers(0, 1), st.booleans()),
+    st.tuples(st.just("hil"), st.integers(0, 1), st.booleans()),
 )
 
 
@@ -541,6 +542,12 @@ def test_random_commands_kills_and_user_files_in_shared_folders_lose_no_user_fil
                 ["sweep", str(study), "--out", str(folder), "--no-progress", "--workers", "1"] + ["--overwrite"] * op[2]
             )
             assert rc in (0, 2), capsys.readouterr().err
+        elif kind == "hil":  # a dry run (FT300 simulator, one iteration) into the same shared folders
+            rc = main(_hil(folder, *(["--overwrite"] if op[2] else [])))
+            err = capsys.readouterr().err.strip()
+            assert rc == 0 or (rc == 2 and len(err.splitlines()) == 1), err
+            if any(folder in p.parents for p in user):
+                assert rc == 2, err
         capsys.readouterr()
         # no file the tool did not write has gone, or changed
         for path, data in user.items():

@@ -8,9 +8,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -218,6 +220,26 @@ def test_a_sigterm_during_the_summary_exits_130_and_says_how_to_write_it(tmp_pat
     proc = cli(*command.split()[1:-2], "--summarize")  # what the line says
     assert (proc.returncode, proc.stdout) == (0, f"summary written to {out}/summary.md\n")
     assert "4 of 4 cases finished, 0 failed." in (out / "summary.md").read_text()
+
+    # a SIGTERM from outside while the summary is being drawn (its figures/ folder is made first)
+    shutil.rmtree(out / "figures")
+    (out / "summary.md").unlink()
+    env = {k: v for k, v in os.environ.items() if k != HOOK_ENV}
+    argv = [sys.executable, "-m", "wpl_mbd.cli", "sweep", str(study), "--out", str(out), "--no-progress"]
+    driver = subprocess.Popen(
+        argv, env={**env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    while not (out / "figures").is_dir() and driver.poll() is None:
+        time.sleep(0.002)
+    driver.send_signal(signal.SIGTERM)
+    stdout, stderr = driver.communicate(timeout=600)
+    assert (driver.returncode, stdout.decode()) == (130, "")
+    command = f"wpl-mbd sweep {study} --out {out} --no-progress --summarize"
+    assert stderr.decode() == (
+        f"interrupted (SIGTERM): 4 of 4 cases are in {out}/cases, but {out}/summary.md was not written (or is "
+        f"not up to date): `{command}` writes it\n"
+    )
+    assert not (out / "summary.md").exists() and not [p for p in (out / "figures").iterdir() if p.suffix == ".png"]
 
     # once the summary is written, the line is the usual one (nothing is missing)
     proc = cli("sweep", str(study), "--out", str(out), env={HOOK_ENV: "summary-written/SIGTERM"})

@@ -162,6 +162,25 @@ def _no_delay(proto) -> None:
         pass
 
 
+def _send_only_while_open(proto) -> None:
+    """roslibpy hands each message to the reactor thread, which sends it even after the robot closed
+    the connection: Autobahn then raises "Attempt to send on a closed protocol" there, and Twisted
+    prints each one as a traceback. Sent only while the websocket is open; the closed link itself is
+    the adapter's error (its connection and dead-peer checks), reported once."""
+    from twisted.internet import reactor
+
+    def send(payload) -> None:
+        if proto.state == proto.STATE_OPEN:
+            proto.sendMessage(payload, isBinary=False, fragmentSize=None, sync=False, doNotCompress=False)
+
+    proto.send_message = lambda payload: reactor.callFromThread(send, payload)
+
+
+def _on_ready(proto) -> None:
+    _no_delay(proto)
+    _send_only_while_open(proto)
+
+
 class SawyerComponent(Component):
     description = DESCRIPTION
 
@@ -216,7 +235,7 @@ class SawyerComponent(Component):
             self.ros.run(timeout=timeout_s)
         except Exception as exc:
             raise ComponentError(self.name, None, f"cannot reach rosbridge at {self.url}: {exc}") from None
-        self.ros.factory.on_ready(_no_delay)
+        self.ros.factory.on_ready(_on_ready)
         self._topics = {}
         for topic, cb in ((M.ENDPOINT_STATE, self._endpoint), (M.JOINT_STATES, self._joints)):
             t = roslibpy.Topic(self.ros, topic, M.TYPES[topic], queue_length=1)

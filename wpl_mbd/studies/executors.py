@@ -405,6 +405,7 @@ class DaskCluster:
             address, settings = a, {}
         if address:
             with dask.config.set(settings):
+                check_tls(address, "<command line>" if "://" in a else a)  # first: what the handshake needs
                 check_reachable(address)
 
     def describe(self) -> str:
