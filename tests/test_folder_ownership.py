@@ -443,10 +443,14 @@ def test_a_disk_that_fills_mid_run_fails_the_run_with_its_metrics_and_names_the_
     out = tmp_path / "dest" / "run"
     assert result["rc"] == 1 and "Traceback" not in result["stderr"]
     (line,) = result["stderr"].strip().splitlines()
-    assert line.startswith("error: method proposed stopped early: ") and "timeseries-proposed.csv" in line
-    assert "No space left on device (the disk is full)" in line and "run.json" not in line
+    # the file whose write hit the full disk: the time series, or the iteration records when their
+    # line is the one written when the disk fills (the two stream into the same folder)
+    filled = "timeseries-proposed.csv" if "timeseries-proposed.csv" in line else "iterations-proposed.jsonl"
+    assert line.startswith("error: method proposed stopped early: OutputError: cannot write ")
+    assert f"/run/{filled}" in line and "No space left on device (the disk is full)" in line
+    assert "run.json" not in line
     manifest = json.loads((out / "run.json").read_text())
-    assert manifest["status"] == "failed" and "timeseries-proposed.csv" in manifest["error"]
+    assert manifest["status"] == "failed" and filled in manifest["error"]
     metrics = json.loads((out / "metrics.json").read_text())["methods"]["proposed"]
     records = (out / "iterations-proposed.jsonl").read_text().splitlines()
     assert len(metrics["iterations"]) == len(records) >= 2  # the part recorded

@@ -35,9 +35,12 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import OutputError
+
+if TYPE_CHECKING:
+    from .manifest import Manifest
 
 LOCK = ".wpl-mbd.lock"
 MANIFEST = "run.json"
@@ -517,6 +520,25 @@ def say_cleared(folder: RunFolder) -> None:
 
 
 @contextmanager
+def finishing(folder: RunFolder, manifest: Manifest) -> Iterator[RunFolder]:
+    """The block of a started run: when it ends, ``manifest`` gets the final status (``finished``; or
+    the exception, recorded as the run's failure or interruption and raised again), then ``folder``
+    is released."""
+    try:
+        yield folder
+    except BaseException as exc:
+        try:
+            manifest.finish(run_failure(exc))
+        except OutputError:
+            pass
+        raise
+    else:
+        manifest.finish(None)
+    finally:
+        folder.release()
+
+
+@contextmanager
 def claimed_run(
     path: str | os.PathLike,
     command: list[str],
@@ -540,18 +562,8 @@ def claimed_run(
     except BaseException:
         folder.release()
         raise
-    try:
+    with finishing(folder, manifest):
         yield folder
-    except BaseException as exc:
-        try:
-            manifest.finish(run_failure(exc))
-        except OutputError:
-            pass
-        raise
-    else:
-        manifest.finish(None)
-    finally:
-        folder.release()
 
 
 class RunFile:

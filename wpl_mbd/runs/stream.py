@@ -43,6 +43,14 @@ def unflushed_path(path: str | os.PathLike) -> Path:
     return path.with_name(path.name + UNFLUSHED)
 
 
+def write_error(path: Path, exc: OSError, what: str = "", after: str = "") -> OutputError:
+    """A failed write's one line, naming the file that could not be written (a full disk says so, and
+    gives the run folder's reserve back, so the run's record can still be closed)."""
+    note_disk_full(path, exc)
+    full = " (the disk is full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
+    return OutputError(f"cannot write {path}{what}: {exc.strerror or exc}{full}{after}")
+
+
 class TimeseriesWriter:
     """Rows of floats (the first column is ``time_s``) appended to a CSV file as the run goes."""
 
@@ -58,8 +66,7 @@ class TimeseriesWriter:
         try:
             self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
         except OSError as exc:
-            note_disk_full(self.path, exc)
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+            raise write_error(self.path, exc) from exc
         try:
             _write_all(self._fd, (",".join(self.columns) + "\n").encode())
             self._tail = os.open(
@@ -67,8 +74,7 @@ class TimeseriesWriter:
             )
         except OSError as exc:
             os.close(self._fd)
-            note_disk_full(self.path, exc)
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+            raise write_error(self.path, exc) from exc
         self._closed = False
         self._last = time.monotonic()
 
@@ -104,11 +110,7 @@ class TimeseriesWriter:
 
     def _error(self, exc: OSError, what: str) -> OutputError:
         """The failed write's one line, naming this time series; a full disk gives the folder's reserve back."""
-        full = " (the disk is full)" if exc.errno in (errno.ENOSPC, errno.EDQUOT) else ""
-        note_disk_full(self.path, exc)
-        return OutputError(
-            f"cannot write {self.path}{what}: {exc.strerror or exc}{full}; {self.rows} rows were written before"
-        )
+        return write_error(self.path, exc, what, f"; {self.rows} rows were written before")
 
     def close(self) -> None:
         """Flush, fsync and close (safe to call twice, and after a failed write)."""
@@ -119,7 +121,7 @@ class TimeseriesWriter:
                 self.flush()
                 os.fsync(self._fd)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+            raise write_error(self.path, exc) from exc
         finally:
             self._closed = True
             try:
@@ -203,7 +205,7 @@ def recover_unflushed(path: str | os.PathLike) -> int:
             os.fsync(fh.fileno())
         tail.unlink()
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        raise write_error(path, exc) from exc
     return len(extra)
 
 
@@ -322,8 +324,7 @@ class JsonLines:
         try:
             self._fh = open(self.path, "a", encoding="utf-8")
         except OSError as exc:
-            note_disk_full(self.path, exc)
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+            raise write_error(self.path, exc) from exc
 
     def append(self, obj) -> None:
         line = json.dumps(obj, allow_nan=True) + "\n"
@@ -332,8 +333,7 @@ class JsonLines:
                 self._fh.write(line)
                 self._fh.flush()
             except OSError as exc:
-                note_disk_full(self.path, exc)
-                raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from exc
+                raise write_error(self.path, exc) from exc
 
     def close(self) -> None:
         if not self._fh.closed:

@@ -128,8 +128,7 @@ def study_folder(
     listing the study's files before they are written). The same study's folder is taken up again
     (resume); another study's, or another command's run, is refused unless ``overwrite`` (then its listed
     files are removed first). When the block ends: the status (finished, interrupted or failed), the release."""
-    from ..errors import OutputError
-    from ..runs.folder import MANIFEST, RunFolder, run_failure, say_cleared
+    from ..runs.folder import MANIFEST, RunFolder, finishing, say_cleared
     from ..runs.manifest import Manifest
 
     command = command or ["wpl-mbd", "sweep", str(study.file)]
@@ -160,18 +159,8 @@ def study_folder(
     except BaseException:
         folder.release()
         raise
-    try:
+    with finishing(folder, manifest):
         yield folder
-    except BaseException as exc:
-        try:
-            manifest.finish(run_failure(exc))
-        except OutputError:
-            pass
-        raise
-    else:
-        manifest.finish(None)
-    finally:
-        folder.release()
 
 
 _LEGACY = (
