@@ -13,7 +13,7 @@ from types import EllipsisType
 
 from ..assembly.run import MethodRun, failure_text
 from ..errors import OutputError
-from ..runs.folder import MANIFEST, RunFolder, say_cleared
+from ..runs.folder import MANIFEST, RunFolder, start_claimed
 from ..runs.manifest import Manifest, status_of
 from ..runs.recording import MethodRecording
 from ..runs.signals import deferred_interrupts, interrupts_as_exceptions
@@ -50,15 +50,16 @@ class RunSession:
         replace_previous: bool = False,
         estimate_bytes: int = 0,
     ) -> RunSession:
-        folder = RunFolder.claim(
-            out, command, overwrite=overwrite, replace_previous=replace_previous, estimate_bytes=estimate_bytes
+        folder, manifest = start_claimed(
+            out,
+            command,
+            kind,
+            config,
+            inputs=inputs,
+            overwrite=overwrite,
+            replace_previous=replace_previous,
+            estimate_bytes=estimate_bytes,
         )
-        try:
-            manifest = folder.start(kind, config, inputs)
-            say_cleared(folder)
-        except BaseException:
-            folder.release()
-            raise
         return cls(folder, manifest)
 
     def _key(self, method: str | None) -> str:

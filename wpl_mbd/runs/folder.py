@@ -538,6 +538,31 @@ def finishing(folder: RunFolder, manifest: Manifest) -> Iterator[RunFolder]:
         folder.release()
 
 
+def start_claimed(
+    path: str | os.PathLike,
+    command: list[str],
+    kind: str,
+    config: dict,
+    *,
+    inputs: Iterable[str | os.PathLike] = (),
+    overwrite: bool = False,
+    replace_previous: bool = False,
+    estimate_bytes: int = 0,
+) -> tuple[RunFolder, Manifest]:
+    """Claim ``path`` (:meth:`RunFolder.claim`) and start the run in it (run.json ``running``); a failure
+    to start releases the folder."""
+    folder = RunFolder.claim(
+        path, command, overwrite=overwrite, replace_previous=replace_previous, estimate_bytes=estimate_bytes
+    )
+    try:
+        manifest = folder.start(kind, config, inputs)
+        say_cleared(folder)
+    except BaseException:
+        folder.release()
+        raise
+    return folder, manifest
+
+
 @contextmanager
 def claimed_run(
     path: str | os.PathLike,
@@ -553,15 +578,16 @@ def claimed_run(
     """A command's run into ``path``, start to end: the claim (:meth:`RunFolder.claim`), run.json, and when
     the block ends the final status (``finished``; or the exception, recorded as the run's failure or
     interruption and raised again), then the release."""
-    folder = RunFolder.claim(
-        path, command, overwrite=overwrite, replace_previous=replace_previous, estimate_bytes=estimate_bytes
+    folder, manifest = start_claimed(
+        path,
+        command,
+        kind,
+        config,
+        inputs=inputs,
+        overwrite=overwrite,
+        replace_previous=replace_previous,
+        estimate_bytes=estimate_bytes,
     )
-    try:
-        manifest = folder.start(kind, config, inputs)
-        say_cleared(folder)
-    except BaseException:
-        folder.release()
-        raise
     with finishing(folder, manifest):
         yield folder
 
