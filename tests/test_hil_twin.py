@@ -270,24 +270,17 @@ def _recorded(log: Path) -> int:
     return len(read_log(log)["samples"]) if log.exists() else 0
 
 
-def test_killed_run_leaves_a_whole_log(tmp_path):
+def _dry_run_process(out: Path, stderr: int) -> subprocess.Popen:
+    """``wpl-mbd hil run hil-sawyer.toml --dry-run`` of the rehearsal scenario into ``out``, as a child process."""
+    cmd = [sys.executable, "-m", "wpl_mbd.cli", "hil", "run", str(SYSTEMS / "hil-sawyer.toml"), "--dry-run", "--yes"]
+    cmd += ["--scenario", str(REHEARSAL), "--out", str(out)]
+    cmd += sum((["--set", f"{k}={v}"] for k, v in relaxed().items()), [])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [
-        sys.executable,
-        "-m",
-        "wpl_mbd.cli",
-        "hil",
-        "run",
-        str(SYSTEMS / "hil-sawyer.toml"),
-        "--dry-run",
-        "--yes",
-        "--scenario",
-        str(REHEARSAL),
-        "--out",
-        str(tmp_path),
-        *sum((["--set", f"{k}={v}"] for k, v in relaxed().items()), []),
-    ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=stderr, text=True)
+
+
+def test_killed_run_leaves_a_whole_log(tmp_path):
+    proc = _dry_run_process(tmp_path, stderr=subprocess.DEVNULL)
     log = tmp_path / "run.mcap"
     try:  # 1.2 s of simulated time recorded (the loop's own progress), within a bound of the machine's pace
         assert wait_for(lambda: _recorded(log) > 120 or proc.poll() is not None, paces=SESSION_PACES)
@@ -326,23 +319,7 @@ def test_torque_level_refused_below_the_asked_rate(twin):
 
 
 def test_ctrl_c_stops_the_robot_first_then_saves(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [
-        sys.executable,
-        "-m",
-        "wpl_mbd.cli",
-        "hil",
-        "run",
-        str(SYSTEMS / "hil-sawyer.toml"),
-        "--dry-run",
-        "--yes",
-        "--scenario",
-        str(REHEARSAL),
-        "--out",
-        str(tmp_path),
-        *sum((["--set", f"{k}={v}"] for k, v in relaxed().items()), []),
-    ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = _dry_run_process(tmp_path, stderr=subprocess.PIPE)
     log = tmp_path / "run.mcap"
     try:  # 1.2 s of simulated time recorded, within a bound of the machine's pace
         assert wait_for(lambda: _recorded(log) > 120 or proc.poll() is not None, paces=SESSION_PACES)

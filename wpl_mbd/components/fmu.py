@@ -59,7 +59,7 @@ from typing import Any, NoReturn, cast
 
 from wpl_mbd.components import fmu_cache
 from wpl_mbd.components.array_exchange import ArrayExchange
-from wpl_mbd.components.fmu_check import check_fmu_file
+from wpl_mbd.components.fmu_check import REQUIRED_FUNCTIONS, check_fmu_file
 from wpl_mbd.components.protocol import Component, ComponentDescription, Port
 from wpl_mbd.errors import ComponentError, ConfigError
 
@@ -767,25 +767,9 @@ class FmuComponent(Component, ArrayExchange):
         finally:
             _IN_CALL.owner = None
         fmi = _Fmi(self._slave, self)
-        for fname in (
-            "fmi2Instantiate",
-            "fmi2FreeInstance",
-            "fmi2SetupExperiment",
-            "fmi2EnterInitializationMode",
-            "fmi2ExitInitializationMode",
-            "fmi2Terminate",
-            "fmi2Reset",
-            "fmi2DoStep",
-            "fmi2GetReal",
-            "fmi2SetReal",
-            "fmi2GetInteger",
-            "fmi2SetInteger",
-            "fmi2GetBoolean",
-            "fmi2SetBoolean",
-            "fmi2GetString",
-            "fmi2SetString",
-        ):
-            setattr(self, "_fn_" + fname[4:].lower(), fmi.bind(fname))
+        for fname in (*REQUIRED_FUNCTIONS, "fmi2GetString", "fmi2SetString"):
+            if fname != "fmi2GetBooleanStatus":  # bound raw below
+                setattr(self, "_fn_" + fname[4:].lower(), fmi.bind(fname))
         self._fn_get_bool_status = self._slave._functions["fmi2GetBooleanStatus"]  # used inside the check itself
         # the step loop's calls unwrapped, each followed by ``if status: check(name, status)``
         self._check = fmi.check

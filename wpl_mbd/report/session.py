@@ -4,12 +4,11 @@ deferred) and the final status."""
 
 from __future__ import annotations
 
-import os
 import sys
-from collections.abc import Iterable
 from contextlib import ExitStack
 from pathlib import Path
 from types import EllipsisType
+from typing import Any
 
 from ..assembly.run import MethodRun, failure_text
 from ..errors import OutputError
@@ -38,28 +37,9 @@ class RunSession:
         self._watchdog = None
 
     @classmethod
-    def open(
-        cls,
-        out: str | Path,
-        command: list[str],
-        kind: str,
-        config: dict,
-        *,
-        inputs: Iterable[str | os.PathLike] = (),
-        overwrite: bool = False,
-        replace_previous: bool = False,
-        estimate_bytes: int = 0,
-    ) -> RunSession:
-        folder, manifest = start_claimed(
-            out,
-            command,
-            kind,
-            config,
-            inputs=inputs,
-            overwrite=overwrite,
-            replace_previous=replace_previous,
-            estimate_bytes=estimate_bytes,
-        )
+    def open(cls, out: str | Path, command: list[str], kind: str, config: dict, **options: Any) -> RunSession:
+        """Claim ``out`` and start the run (``runs.folder.start_claimed``, ``options`` its keyword options)."""
+        folder, manifest = start_claimed(out, command, kind, config, **options)
         return cls(folder, manifest)
 
     def _key(self, method: str | None) -> str:

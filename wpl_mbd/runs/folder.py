@@ -565,29 +565,11 @@ def start_claimed(
 
 @contextmanager
 def claimed_run(
-    path: str | os.PathLike,
-    command: list[str],
-    kind: str,
-    config: dict,
-    *,
-    inputs: Iterable[str | os.PathLike] = (),
-    overwrite: bool = False,
-    replace_previous: bool = False,
-    estimate_bytes: int = 0,
+    path: str | os.PathLike, command: list[str], kind: str, config: dict, **options: Any
 ) -> Iterator[RunFolder]:
-    """A command's run into ``path``, start to end: the claim (:meth:`RunFolder.claim`), run.json, and when
-    the block ends the final status (``finished``; or the exception, recorded as the run's failure or
-    interruption and raised again), then the release."""
-    folder, manifest = start_claimed(
-        path,
-        command,
-        kind,
-        config,
-        inputs=inputs,
-        overwrite=overwrite,
-        replace_previous=replace_previous,
-        estimate_bytes=estimate_bytes,
-    )
+    """A command's run into ``path``, start to end: :func:`start_claimed` (``options`` are its keyword
+    options), then :func:`finishing`."""
+    folder, manifest = start_claimed(path, command, kind, config, **options)
     with finishing(folder, manifest):
         yield folder
 
