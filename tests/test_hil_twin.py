@@ -207,6 +207,9 @@ def test_lockstep_dry_run_learns_the_cosimulated_waypoints(tmp_path):
         d = np.array(it["next_waypoints"])
         assert d[:, 0] == pytest.approx(r.next_waypoints[:, 0], abs=1e-12)  # only y is learned
         assert np.max(np.abs(d[:, 1] - r.next_waypoints[:, 1])) < tolerance, (d[:, 1], r.next_waypoints[:, 1])
+        # in lockstep one sample of timing moves a waypoint by ~0.9 mm per iteration (docs/hil.md):
+        # 1 mm catches a frame lost or doubled (the measured difference is 0.10 mm)
+        assert np.max(np.abs(d[:, 1] - r.next_waypoints[:, 1])) < 1e-3, (d[:, 1], r.next_waypoints[:, 1])
     # and both learned the path: y = 0.5 + 0.03 sin(pi x / 0.1) at the waypoints' x
     for learned in (np.array(dry[-1]["next_waypoints"]), ref[-1].next_waypoints):
         desired = 0.5 + 0.03 * np.sin(np.pi * learned[:, 0] / 0.1)

@@ -53,11 +53,6 @@ def exit_text(code: int | None) -> str:
     return f"exit status {code}"
 
 
-def read_counts(shared, previous: list[int]) -> list[int]:
-    """The six counts of a whole write (a few tries), else ``previous``."""
-    return read_request(shared, previous, 0)[0]
-
-
 def read_request(shared, previous: list[int], requested: int) -> tuple[list[int], int]:
     """(the six counts, the frames requested) of a whole write (a few tries), else the ``previous`` pair."""
     for _ in range(8):

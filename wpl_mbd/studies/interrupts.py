@@ -35,18 +35,15 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+from ..runs.signals import SIGNALS, Interrupted
+
 #: Exit status of an interrupted sweep, for SIGINT and SIGTERM alike (docs/studies.md).
 EXIT_INTERRUPTED = 130
 HOOK_ENV = "WPL_MBD_SWEEP_SIGNAL_AT"
 
 
-class SweepInterrupted(KeyboardInterrupt):
+class SweepInterrupted(Interrupted):
     """A SIGINT or SIGTERM ended the sweep; ``signal_name`` says which."""
-
-    def __init__(self, signal_name: str = "SIGINT") -> None:
-        super().__init__(signal_name)
-        self.signal_name = signal_name
 
 
 class SweepSignals:
@@ -98,13 +95,6 @@ class SweepSignals:
     def fileno(self) -> int:
         """Readable once a signal has been received: for ``multiprocessing.connection.wait``."""
         return self._r
-
-    def drain(self) -> None:
-        try:
-            while os.read(self._r, 512):
-                pass
-        except OSError:  # empty (BlockingIOError) or closed
-            pass
 
     def sleep(self, seconds: float) -> None:
         """Wait ``seconds`` or until a signal arrives, whichever is first."""
